@@ -1,0 +1,72 @@
+"""The ``sgcli`` command line: one module per command, parsing and printing only.
+
+Every user-caused failure is an :class:`sgcli.errors.SgcliError`; the group
+below turns it into one line on stderr and exit code 2 (``--debug`` shows the
+traceback instead).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+from typer.core import TyperGroup
+
+from sgcli import __version__
+from sgcli.cli import data, synth
+from sgcli.cli._console import err_console, state
+from sgcli.errors import SgcliError
+
+
+class _Group(TyperGroup):
+    def invoke(self, ctx):  # noqa: D401 - click hook
+        try:
+            return super().invoke(ctx)
+        except SgcliError as exc:
+            if state.debug:
+                raise
+            err_console.print(
+                f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True
+            )
+            raise typer.Exit(exc.exit_code) from None
+
+
+app = typer.Typer(
+    cls=_Group,
+    name="sgcli",
+    help="Few-shot semantic grasping: find an object shown in 1-5 pictures in an RGB-D scene and grasp it.",
+    rich_markup_mode="rich",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"sgcli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of failures.")] = False,
+) -> None:
+    state.quiet = quiet
+    state.debug = debug
+
+
+app.command("synth")(synth.synth)
+app.add_typer(data.app, name="data")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

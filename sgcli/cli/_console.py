@@ -1,0 +1,74 @@
+"""The CLI's consoles, global flags and progress bars (the library never prints)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    TaskProgressColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.text import Text
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+@dataclass
+class _State:
+    quiet: bool = False
+    debug: bool = False
+
+
+state = _State()
+
+
+class _RateColumn(ProgressColumn):
+    """Items per second."""
+
+    def render(self, task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text("  -- it/s" if speed is None else f"{speed:6.1f} it/s")
+
+
+@contextmanager
+def progress_bar(description: str) -> Iterator:
+    """A callback ``(done, total)`` that drives a bar with rate and ETA (silent with --quiet)."""
+    if state.quiet:
+        yield lambda done, total: None
+        return
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TaskProgressColumn(),
+        _RateColumn(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=err_console, transient=False) as bar:
+        task = bar.add_task(description, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+def cache_dir(option: Path | None) -> Path:
+    """``--cache``, else ``SGCLI_CACHE``, else ``./cache``."""
+    if option is not None:
+        return option
+    return Path(os.environ.get("SGCLI_CACHE", "cache"))

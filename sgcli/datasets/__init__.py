@@ -1,0 +1,1 @@
+"""Dataset readers, records, splits, the episode sampler and the synthetic generator."""

@@ -1,0 +1,197 @@
+"""The seeded few-shot episode sampler.
+
+An episode is a query frame, a target class present in it and ``k`` supports,
+each a (frame, instance) of that class. The rules (DATASETS.md):
+
+- a (query, class) pair is usable when the class covers at least ``min_area``
+  of the query frame (a fraction: PFENet's 2*32*32 pixels of a 1280x720
+  GraspNet frame, so that smaller synthetic frames scale alike);
+- supports are instances of the class covering at least ``min_area`` of their
+  frame, from distinct frames of another scene than the query's, never the
+  query itself;
+- for enumerated protocols (OCID object-wise, GSMR-CNN) there is one episode
+  per (test image, test class present) pair, skipping a pair when an instance
+  of the class has no grasps; support mode ``same-image`` (GSMR's: the target
+  cropped from the query itself) or ``other-image`` (a different sequence).
+
+Sampled protocols draw ``n`` pairs from a seeded permutation of all usable
+pairs (a new permutation each time the list is exhausted) and ``k`` supports
+uniformly without replacement. Frames are sorted by key before sampling, so
+the same seed gives the same episodes whatever order the index was built in.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from sgcli.datasets.base import Dataset, EpisodeProtocol
+from sgcli.datasets.index import InstanceIndex, Progress, build_index
+from sgcli.errors import ConfigError
+
+SUPPORT_MODES = ("other-image", "same-image")
+
+
+@dataclass(frozen=True)
+class Support:
+    """One support: an instance of the target class in a frame."""
+
+    key: str
+    instance_id: int
+
+
+@dataclass(frozen=True)
+class Episode:
+    """A query frame, its target class and the k supports."""
+
+    query: str
+    class_id: int
+    supports: tuple[Support, ...]
+
+    def to_json(self) -> dict:
+        return {
+            "query": self.query,
+            "class_id": self.class_id,
+            "supports": [{"key": s.key, "instance_id": s.instance_id} for s in self.supports],
+        }
+
+
+def sample_episodes(
+    index: InstanceIndex,
+    classes: tuple[int, ...] | None,
+    shots: int,
+    n: int | None,
+    seed: int,
+    protocol: EpisodeProtocol = EpisodeProtocol(),
+) -> list[Episode]:
+    """Draw episodes from the frames of ``index``.
+
+    Args:
+        index: instances of the split's frames (query and support pool).
+        classes: the classes episodes are drawn for (None = every class present).
+        shots: k, the number of supports per episode.
+        n: number of episodes (required unless the protocol enumerates pairs;
+            there it keeps a seeded subset of n pairs, in order).
+        seed: seed of the ``numpy.random.Generator``.
+
+    Raises:
+        ConfigError: bad arguments, or no usable episode exists.
+    """
+    if shots < 1:
+        raise ConfigError(f"--shots must be at least 1, got {shots}")
+    if protocol.support_mode not in SUPPORT_MODES:
+        raise ConfigError(
+            f"unknown support mode {protocol.support_mode!r}; choose {' or '.join(SUPPORT_MODES)}"
+        )
+    if n is not None and n < 1:
+        raise ConfigError(f"the number of episodes must be at least 1, got {n}")
+    if n is None and not protocol.enumerate_pairs:
+        raise ConfigError("this split samples episodes: give their number (-n / --episodes)")
+    wanted = None if classes is None else set(classes)
+    keys = index.keys  # sorted
+    scene_of = dict(zip(keys, index.scenes))
+    min_pixels = {k: protocol.min_area * p for k, p in zip(keys, index.pixels.tolist())}
+
+    # (query key, class) -> its instances; class -> support candidates (key, scene, instance)
+    pair_instances: dict[tuple[str, int], list] = defaultdict(list)
+    support_pool: dict[int, list[tuple[str, str, int]]] = defaultdict(list)
+    for key, infos in zip(keys, index.instances_of()):
+        for info in infos:
+            if wanted is not None and info.class_id not in wanted:
+                continue
+            pair_instances[(key, info.class_id)].append(info)
+            if info.area >= min_pixels[key]:
+                support_pool[info.class_id].append((key, scene_of[key], info.instance_id))
+
+    def supports_for(key: str, class_id: int) -> list[tuple[str, int]]:
+        if protocol.support_mode == "same-image":
+            return [(key, i.instance_id) for i in pair_instances[(key, class_id)] if i.area > 0]
+        return [(k, i) for k, s, i in support_pool[class_id] if s != scene_of[key] and k != key]
+
+    usable = []
+    for (key, class_id), infos in sorted(pair_instances.items()):
+        if sum(i.area for i in infos) < min_pixels[key]:
+            continue
+        if protocol.require_grasps and any(i.n_grasps == 0 for i in infos):
+            continue
+        pool = supports_for(key, class_id)
+        distinct_frames = len({k for k, _ in pool})
+        if protocol.support_mode == "other-image" and distinct_frames < shots:
+            continue
+        if not pool:
+            continue
+        usable.append((key, class_id, pool))
+    if not usable:
+        raise ConfigError(
+            f"no usable episode: no (query, class) pair has {shots} support frame(s) of another "
+            f"scene covering at least {protocol.min_area:.2%} of the frame; lower --min-area or --shots, "
+            "or use a larger split"
+        )
+
+    rng = np.random.default_rng(seed)
+    if protocol.enumerate_pairs:
+        order = np.arange(len(usable))
+        if n is not None and n < len(usable):
+            order = np.sort(rng.choice(len(usable), size=n, replace=False))
+    else:
+        cycles = -(-n // len(usable))
+        order = np.concatenate([rng.permutation(len(usable)) for _ in range(cycles)])[:n]
+
+    episodes = []
+    for i in order:
+        key, class_id, pool = usable[i]
+        episodes.append(
+            Episode(key, class_id, _draw_supports(rng, pool, shots, protocol.support_mode))
+        )
+    return episodes
+
+
+def _draw_supports(
+    rng: np.random.Generator, pool: list[tuple[str, int]], shots: int, mode: str
+) -> tuple[Support, ...]:
+    if mode == "same-image":
+        # The query holds few instances of the class: k > their number repeats them.
+        picks = rng.choice(len(pool), size=shots, replace=shots > len(pool))
+        return tuple(Support(*pool[p]) for p in picks)
+    # One support per frame: pick k distinct frames, then one instance in each.
+    by_frame: dict[str, list[int]] = defaultdict(list)
+    for key, instance in pool:
+        by_frame[key].append(instance)
+    frames = sorted(by_frame)
+    picks = rng.choice(len(frames), size=shots, replace=False)
+    supports = []
+    for p in picks:
+        instances = by_frame[frames[p]]
+        supports.append(
+            Support(
+                frames[p],
+                instances[rng.integers(len(instances))] if len(instances) > 1 else instances[0],
+            )
+        )
+    return tuple(supports)
+
+
+def split_episodes(
+    dataset: Dataset,
+    split: str,
+    fold: int | None,
+    shots: int,
+    n: int | None,
+    seed: int,
+    cache_dir: Path | None,
+    support_mode: str | None = None,
+    min_area: float | None = None,
+    progress: Progress | None = None,
+) -> list[Episode]:
+    """Episodes of a dataset split: index its frames (cached), then sample."""
+    spec = dataset.split_spec(split, fold)
+    refs = dataset.frame_refs(split, fold)
+    index = build_index(dataset, refs, cache_dir, progress)
+    protocol = dataset.episode_protocol(split)
+    changes = {
+        k: v for k, v in (("support_mode", support_mode), ("min_area", min_area)) if v is not None
+    }
+    return sample_episodes(index, spec.classes, shots, n, seed, replace(protocol, **changes))

@@ -1,0 +1,74 @@
+"""Reading dataset images with checks that turn bad files into one clear line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sgcli.errors import DataError
+
+
+def _read(path: Path, flags: int) -> np.ndarray:
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: file not found; check the dataset root and its layout")
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise DataError(f"{path}: not a readable image; re-extract or replace the file")
+    return image
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """An 8-bit colour image -> (H, W, 3) uint8 RGB."""
+    image = _read(path, cv2.IMREAD_COLOR)
+    if image.dtype != np.uint8:
+        raise DataError(
+            f"{path}: colour image of dtype {image.dtype}, expected 8-bit; replace the file"
+        )
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_depth_mm(path: Path, factor: float = 1000.0) -> np.ndarray:
+    """A uint16 depth png (millimetres by default) -> (H, W) float32 metres, 0 -> NaN.
+
+    Read unchanged: PIL would decode 16-bit pngs as int32.
+    """
+    image = _read(path, cv2.IMREAD_UNCHANGED)
+    if image.ndim != 2 or image.dtype != np.uint16:
+        raise DataError(
+            f"{path}: depth must be a single-channel uint16 png in millimetres, "
+            f"got {image.dtype} with shape {image.shape}; re-export the depth image"
+        )
+    depth = image.astype(np.float32) / np.float32(factor)
+    depth[image == 0] = np.nan
+    return depth
+
+
+def read_label(path: Path) -> np.ndarray:
+    """A single-channel label png (8 or 16 bit) -> (H, W) int32."""
+    image = _read(path, cv2.IMREAD_UNCHANGED)
+    if image.ndim == 3:
+        # Some tools save label maps as 3 identical channels; anything else is not a label map.
+        if not (
+            np.array_equal(image[..., 0], image[..., 1])
+            and np.array_equal(image[..., 0], image[..., 2])
+        ):
+            raise DataError(
+                f"{path}: label image has differing colour channels, expected one id per pixel"
+            )
+        image = image[..., 0]
+    if image.dtype not in (np.uint8, np.uint16):
+        raise DataError(f"{path}: label image of dtype {image.dtype}, expected uint8 or uint16")
+    return image.astype(np.int32)
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """Write a png (RGB uint8 (H, W, 3), or single-channel uint8/uint16)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    if not cv2.imwrite(str(path), image):
+        raise DataError(f"{path}: could not write the image; check the folder is writable")

@@ -1,0 +1,163 @@
+"""The instance index: class, area and grasp count of every labelled instance.
+
+The episode sampler and ``sgcli data info`` need, for every frame of a split,
+which classes it shows and how large they are. That means reading every label
+image once (48,640 for GraspNet-1B's Kinect frames), so the result is cached
+in ``<cache>/index/<dataset>[-<camera>].h5`` and extended with the frames a
+later call adds. Frames are kept sorted by key, so the file does not depend on
+the order in which frames were indexed.
+
+Layout: attrs ``schema``, ``dataset``, ``root``; ``frames/key``,
+``frames/scene`` (vlen str), ``frames/height``, ``frames/width`` (pixels),
+``frames/start`` (row offsets, n_frames + 1: the instances of frame i are rows
+start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo
+from sgcli.store.h5writer import atomic_h5
+
+SCHEMA = "sgcli.index/1"
+Progress = Callable[[int, int], None]
+_COLUMNS = ("instance_id", "class_id", "area", "n_grasps")
+
+
+@dataclass(frozen=True)
+class IndexedFrame:
+    """A frame of the index: its scene and labelled instances."""
+
+    scene: str
+    labels: FrameLabels
+
+
+@dataclass
+class InstanceIndex:
+    """Instances of a set of frames, as flat arrays.
+
+    Attributes:
+        keys: (F,) frame keys, sorted.
+        scenes: (F,) scene of each frame.
+        pixels: (F,) int, height * width of each frame.
+        frame_row: (R,) int, index into ``keys`` of each instance row.
+        instance_id, class_id, area, n_grasps: (R,) int arrays; area in pixels.
+    """
+
+    keys: list[str]
+    scenes: list[str]
+    pixels: np.ndarray
+    frame_row: np.ndarray
+    instance_id: np.ndarray
+    class_id: np.ndarray
+    area: np.ndarray
+    n_grasps: np.ndarray
+
+    @classmethod
+    def from_frames(cls, frames: dict[str, IndexedFrame]) -> InstanceIndex:
+        keys = sorted(frames)
+        rows = [(f, info) for f, key in enumerate(keys) for info in frames[key].labels.instances]
+        return cls(
+            keys=keys,
+            scenes=[frames[k].scene for k in keys],
+            pixels=np.array(
+                [frames[k].labels.height * frames[k].labels.width for k in keys], np.int64
+            ),
+            frame_row=np.array([f for f, _ in rows], dtype=np.int64),
+            instance_id=np.array([i.instance_id for _, i in rows], dtype=np.int32),
+            class_id=np.array([i.class_id for _, i in rows], dtype=np.int32),
+            area=np.array([i.area for _, i in rows], dtype=np.int64),
+            n_grasps=np.array([i.n_grasps for _, i in rows], dtype=np.int64),
+        )
+
+    def instances_of(self) -> list[list[InstanceInfo]]:
+        """The instances of each frame, aligned with ``keys``."""
+        out: list[list[InstanceInfo]] = [[] for _ in self.keys]
+        for f, i, c, a, g in zip(
+            self.frame_row, self.instance_id, self.class_id, self.area, self.n_grasps
+        ):
+            out[f].append(InstanceInfo(int(i), int(c), int(a), int(g)))
+        return out
+
+
+def index_path(cache_dir: Path, dataset: Dataset) -> Path:
+    camera = getattr(dataset, "camera", None)
+    name = dataset.name if camera is None else f"{dataset.name}-{camera}"
+    return Path(cache_dir) / "index" / f"{name}.h5"
+
+
+def _read(path: Path, root: str) -> dict[str, IndexedFrame]:
+    """Frames of a cached index; none if it is missing or was built for another root."""
+    if not path.is_file():
+        return {}
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("schema") != SCHEMA or f.attrs.get("root") != root:
+            return {}
+        keys = [k.decode() for k in f["frames/key"][:]]
+        scenes = [s.decode() for s in f["frames/scene"][:]]
+        heights, widths, start = f["frames/height"][:], f["frames/width"][:], f["frames/start"][:]
+        cols = [f[f"instances/{name}"][:].tolist() for name in _COLUMNS]
+    rows = [InstanceInfo(*values) for values in zip(*cols)]
+    return {
+        key: IndexedFrame(
+            scenes[i],
+            FrameLabels(int(heights[i]), int(widths[i]), tuple(rows[start[i] : start[i + 1]])),
+        )
+        for i, key in enumerate(keys)
+    }
+
+
+def _write(path: Path, dataset: Dataset, frames: dict[str, IndexedFrame]) -> None:
+    index = InstanceIndex.from_frames(frames)
+    counts = np.bincount(index.frame_row, minlength=len(index.keys))
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    text = h5py.string_dtype()
+    with atomic_h5(path) as f:
+        f.attrs["schema"] = SCHEMA
+        f.attrs["dataset"] = dataset.name
+        f.attrs["root"] = str(dataset.root.resolve())
+        f.create_dataset("frames/key", data=np.array(index.keys, dtype=object), dtype=text)
+        f.create_dataset("frames/scene", data=np.array(index.scenes, dtype=object), dtype=text)
+        f.create_dataset(
+            "frames/height", data=[frames[k].labels.height for k in index.keys], dtype=np.int32
+        )
+        f.create_dataset(
+            "frames/width", data=[frames[k].labels.width for k in index.keys], dtype=np.int32
+        )
+        f.create_dataset("frames/start", data=start)
+        for name in _COLUMNS:
+            f.create_dataset(f"instances/{name}", data=getattr(index, name))
+
+
+def build_index(
+    dataset: Dataset,
+    refs: Sequence[FrameRef],
+    cache_dir: Path | None,
+    progress: Progress | None = None,
+    workers: int = 4,
+) -> InstanceIndex:
+    """The instance index of ``refs``, reading only frames not cached yet.
+
+    Label images are decoded in a thread pool (OpenCV releases the GIL). With
+    ``cache_dir`` None nothing is cached.
+    """
+    path = index_path(cache_dir, dataset) if cache_dir is not None else None
+    frames = _read(path, str(dataset.root.resolve())) if path is not None else {}
+    missing = [r for r in refs if r.key not in frames]
+    if missing:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            labels = pool.map(lambda r: dataset.read_instances(r.key), missing)
+            for done, (ref, frame_labels) in enumerate(zip(missing, labels), start=1):
+                frames[ref.key] = IndexedFrame(ref.scene, frame_labels)
+                if progress is not None:
+                    progress(done, len(missing))
+        if path is not None:
+            _write(path, dataset, frames)
+    return InstanceIndex.from_frames({r.key: frames[r.key] for r in refs})

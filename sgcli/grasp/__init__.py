@@ -1,0 +1,1 @@
+"""Grasp geometry, ground-truth heatmaps, heads and decoding."""

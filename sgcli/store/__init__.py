@@ -1,0 +1,1 @@
+"""HDF5 stores: the one writer every cache goes through."""

@@ -1,0 +1,48 @@
+"""Atomic HDF5 writes: a file appears under its name only when complete.
+
+Every cache file is written to ``<name>.partial`` and renamed when the writer
+closes without error, so a reader never sees a half-written file under the
+final name. A failed write removes its partial file.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import h5py
+
+from sgcli.errors import SgcliError
+
+
+def partial_path(path: Path) -> Path:
+    path = Path(path)
+    return path.with_name(path.name + ".partial")
+
+
+@contextmanager
+def atomic_h5(path: Path) -> Iterator[h5py.File]:
+    """Open ``<path>.partial`` for writing; rename it to ``path`` on success.
+
+    Raises:
+        SgcliError: the folder cannot be created or written.
+    """
+    path = Path(path)
+    tmp = partial_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = h5py.File(tmp, "w")
+    except OSError as exc:
+        raise SgcliError(
+            f"{path.parent}: cannot write the cache here ({exc}); pass a writable --cache"
+        ) from None
+    try:
+        yield handle
+        handle.close()
+        os.replace(tmp, path)
+    except BaseException:
+        handle.close()
+        tmp.unlink(missing_ok=True)
+        raise
