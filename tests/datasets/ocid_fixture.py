@@ -57,7 +57,7 @@ INVALID_CORNER = 12  # depth is 0 in the top-left INVALID_CORNER x INVALID_CORNE
 def real_ocid_dir() -> Path:
     """shared/realdata/ocid: under $SGCLI_SHARED if set, else beside the repository."""
     shared = os.environ.get("SGCLI_SHARED")
-    base = Path(shared) if shared else Path(__file__).resolve().parents[3] / "shared"
+    base = Path(shared) if shared else Path(__file__).resolve().parents[2].parent / "shared"
     return base / "realdata" / "ocid"
 
 

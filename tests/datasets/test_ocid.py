@@ -26,9 +26,8 @@ from sgcli.errors import ConfigError, DataError
 
 from . import ocid_fixture as fx
 
-pytestmark = pytest.mark.skipif(
-    not fx.real_frame_available(), reason=f"real OCID frame not found in {fx.real_ocid_dir()}"
-)
+if not fx.real_frame_available():  # a missing fixture must fail loudly, not skip silently
+    raise RuntimeError(f"real OCID frame not found in {fx.real_ocid_dir()}: the tests need ../shared")
 
 KEY_A1 = f"{fx.SEQ_A}/{fx.NAME_A1}"
 KEY_A2 = f"{fx.SEQ_A}/{fx.NAME_A2}"
