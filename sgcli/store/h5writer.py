@@ -1,8 +1,9 @@
 """Atomic HDF5 writes: a file appears under its name only when complete.
 
-Every cache file is written to ``<name>.partial`` and renamed when the writer
+Every cache file is written to ``<name>.tmp`` and renamed when the writer
 closes without error, so a reader never sees a half-written file under the
-final name. A failed write removes its partial file.
+final name. A failed write removes its temporary file. (``<name>.partial`` is
+the folder of a resumable run, see ``sgcli.store.ragged``.)
 """
 
 from __future__ import annotations
@@ -18,19 +19,25 @@ from sgcli.errors import SgcliError
 
 
 def partial_path(path: Path) -> Path:
+    """The folder a resumable run of ``path`` keeps its chunks in."""
     path = Path(path)
     return path.with_name(path.name + ".partial")
 
 
+def temporary_path(path: Path) -> Path:
+    path = Path(path)
+    return path.with_name(path.name + ".tmp")
+
+
 @contextmanager
 def atomic_h5(path: Path) -> Iterator[h5py.File]:
-    """Open ``<path>.partial`` for writing; rename it to ``path`` on success.
+    """Open ``<path>.tmp`` for writing; rename it to ``path`` on success.
 
     Raises:
         SgcliError: the folder cannot be created or written.
     """
     path = Path(path)
-    tmp = partial_path(path)
+    tmp = temporary_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         handle = h5py.File(tmp, "w")

@@ -1,0 +1,5 @@
+"""``python -m sgcli`` runs the command line."""
+
+from sgcli.cli import main
+
+main()

@@ -1,0 +1,59 @@
+"""``sgcli cache``: list and verify cache files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from sgcli.cli._console import cache_dir, console
+from sgcli.errors import SgcliError
+from sgcli.store.inspect import list_caches, verify_candidates
+
+app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)
+
+
+@app.command("ls")
+def ls(
+    cache: Annotated[
+        Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
+) -> None:
+    """Every cache file with its configuration, frame and row counts and completeness."""
+    entries = list_caches(cache_dir(cache))
+    if as_json:
+        typer.echo(json.dumps([e.to_json() for e in entries], indent=2))
+        return
+    table = Table(title=f"caches in {cache_dir(cache)}")
+    for column in ("file", "schema", "dataset", "by", "config", "frames", "rows", "complete", "MB"):
+        table.add_column(column, justify="right" if column in ("frames", "rows", "MB") else "left")
+    for e in entries:
+        table.add_row(
+            str(Path(e.path).relative_to(cache_dir(cache))),
+            e.schema,
+            e.dataset,
+            e.producer,
+            e.config_hash,
+            str(e.frames),
+            str(e.rows),
+            "yes" if e.complete else "[yellow]no[/]",
+            f"{e.bytes / 1e6:.2f}",
+        )
+    console.print(table)
+
+
+@app.command("verify")
+def verify(path: Annotated[Path, typer.Argument(help="A candidates .h5 file.")]) -> None:
+    """Check a candidates file: offsets, mask decoding, areas, boxes, heatmaps."""
+    if not path.is_file():
+        raise SgcliError(f"{path}: no such file; `sgcli cache ls` lists the caches")
+    problems = verify_candidates(path)
+    if problems:
+        for p in problems:
+            console.print(f"[red]x[/] {p}")
+        raise SgcliError(f"{path}: {len(problems)} problem(s); delete it and rerun `sgcli propose`")
+    console.print(f"[green]ok[/] {path}")

@@ -1,0 +1,76 @@
+"""``sgcli propose``: zero-shot candidate masks for every frame, filtered, into the cache."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.datasets.registry import open_dataset, resolve_root
+from sgcli.segment.candidate_filter import PLANE_FILLS, FilterConfig
+from sgcli.segment.propose import run_propose
+from sgcli.segment.registry import SEGMENTATORS, build_segmentator
+from sgcli.store.ragged import parse_shard
+
+SAM = "SAM options"
+FILTER = "Candidate filter"
+
+
+def propose(
+    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    segmentator: Annotated[str, typer.Option(help=f"One of: {', '.join(SEGMENTATORS)}.")] = "classic",
+    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
+    camera: Annotated[str, typer.Option(help="GraspNet camera: kinect or realsense.")] = "kinect",
+    split: Annotated[str | None, typer.Option(help="Only the frames of this split (default: all).")] = None,
+    fold: Annotated[int | None, typer.Option(help="Fold of a folded split.")] = None,
+    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    limit: Annotated[int | None, typer.Option(help="Only the first N frames.")] = None,
+    shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard.")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+    force: Annotated[bool, typer.Option(help="Replace a cache written with another configuration.")] = False,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint (sam_vit_h_4b8939.pth ...).", rich_help_panel=SAM)] = None,
+    sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.", rich_help_panel=SAM)] = "vit_h",
+    points_per_side: Annotated[int, typer.Option(help="Point-prompt grid size.", rich_help_panel=SAM)] = 32,
+    points_per_batch: Annotated[int, typer.Option(help="Prompts per forward pass.", rich_help_panel=SAM)] = 64,
+    pred_iou_thresh: Annotated[float, typer.Option(help="Keep masks with predicted IoU above this.", rich_help_panel=SAM)] = 0.88,
+    stability_score_thresh: Annotated[float, typer.Option(help="Keep masks with stability above this.", rich_help_panel=SAM)] = 0.95,
+    stability_score_offset: Annotated[float, typer.Option(help="Logit offset of the stability score.", rich_help_panel=SAM)] = 1.0,
+    box_nms_thresh: Annotated[float, typer.Option(help="Box IoU of the non-maximum suppression.", rich_help_panel=SAM)] = 0.7,
+    predictions: Annotated[Path | None, typer.Option(help="coco-json: COCO results file of masks.")] = None,
+    images_json: Annotated[Path | None, typer.Option(help="coco-json: COCO file whose images map ids to file names.")] = None,
+    min_area: Annotated[float, typer.Option(help="Drop candidates under this fraction of the image.", rich_help_panel=FILTER)] = 0.003,
+    min_inside: Annotated[float, typer.Option(help="Drop candidates with less of their pixels inside the filled plane.", rich_help_panel=FILTER)] = 0.5,
+    plane_fill: Annotated[str, typer.Option(help=f"Fill the plane mask by: {' or '.join(PLANE_FILLS)}.", rich_help_panel=FILTER)] = "convex-hull",
+    no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep every proposal (no plane removed).", rich_help_panel=FILTER)] = False,
+) -> None:
+    """Propose candidate masks with a zero-shot segmentator, filter them, cache them."""
+    shard_kn = parse_shard(shard) if shard is not None else None
+    filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter)
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    refs = reader.frame_refs(split, fold)
+    backend = build_segmentator(
+        segmentator,
+        reader,
+        sam_checkpoint=sam_checkpoint,
+        model=sam_model,
+        points_per_side=points_per_side,
+        points_per_batch=points_per_batch,
+        pred_iou_thresh=pred_iou_thresh,
+        stability_score_thresh=stability_score_thresh,
+        stability_score_offset=stability_score_offset,
+        box_nms_thresh=box_nms_thresh,
+        device=device,
+        predictions=predictions,
+        images_json=images_json,
+    )
+    with progress_bar(f"propose {segmentator}") as progress:
+        summary = run_propose(reader, refs, backend, filter_config, cache_dir(cache), shard_kn, limit, force, progress)
+    per_frame = summary.candidates / summary.frames_new if summary.frames_new else 0.0
+    console.print(
+        f"{summary.path}: {summary.frames} frames ({summary.frames_new} new), "
+        f"{per_frame:.1f} candidates/frame kept of {summary.raw_proposals / max(summary.frames_new, 1):.1f} proposed, "
+        f"{summary.seconds_per_frame:.2f} s/frame, {summary.bytes / 1e6:.2f} MB"
+    )

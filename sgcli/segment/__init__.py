@@ -1,0 +1,1 @@
+"""Zero-shot segmentators behind one interface, and the paper's candidate filter."""

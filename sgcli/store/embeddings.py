@@ -1,0 +1,129 @@
+"""Embedding caches: one feature per candidate row and one per ground-truth instance.
+
+Two ragged tables (``sgcli.store.ragged``) written side by side by ``score``:
+
+- ``embeddings-<embedder>.h5`` in the ``<segmentator>+<embedder>`` folder:
+  ``frames/key``, ``frames/start`` and ``embedding`` (n, D) float16, unit L2
+  norm; the rows of a frame are its candidates in the candidates file's order
+  (row j of the frame = candidate row ``candidates.rows_of(key).start + j``).
+- ``supports-<embedder>.h5``: per frame, ``instance_id`` and ``embedding`` of
+  every labelled instance, from its ground-truth mask (what a support
+  contributes); independent of the segmentator.
+
+Embeddings depend only on the frame, never on the episode: every episode
+set, shot count and seed reuses them (a matrix product per episode).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sgcli import __version__
+from sgcli.store.config_hash import canonical_json, config_hash
+from sgcli.store.ragged import Column, RaggedTable, RaggedWriter, table_files
+
+CANDIDATE_SCHEMA = "sgcli.embeddings/1"
+SUPPORT_SCHEMA = "sgcli.supports/1"
+
+
+def _attrs(schema: str, dataset: str, embedder: str, config: dict) -> dict:
+    return {
+        "schema": schema,
+        "dataset": dataset,
+        "embedder": embedder,
+        "config": canonical_json(config),
+        "config_hash": config_hash(config),
+        "version": __version__,
+    }
+
+
+class EmbeddingWriter:
+    """Writes candidate and support embeddings of each frame (resumable, both together)."""
+
+    def __init__(
+        self,
+        candidate_path: Path,
+        support_path: Path,
+        dataset: str,
+        embedder: str,
+        dim: int,
+        candidate_config: dict,
+        support_config: dict,
+        force: bool = False,
+    ) -> None:
+        self.candidates = RaggedWriter(
+            candidate_path,
+            [Column("embedding", np.float16, (dim,))],
+            _attrs(CANDIDATE_SCHEMA, dataset, embedder, candidate_config),
+            force,
+        )
+        try:
+            self.supports = RaggedWriter(
+                support_path,
+                [Column("instance_id", np.int32), Column("embedding", np.float16, (dim,))],
+                _attrs(SUPPORT_SCHEMA, dataset, embedder, support_config),
+                force,
+            )
+        except BaseException:
+            self.candidates.close()
+            raise
+
+    def done(self) -> tuple[set[str], set[str]]:
+        """Frames whose candidate embeddings, and whose support embeddings, are written."""
+        return set(self.candidates.done_keys()), set(self.supports.done_keys())
+
+    def append_candidates(self, key: str, features: np.ndarray) -> None:
+        """(n, D) features of a frame's candidates, in the candidates file's row order."""
+        self.candidates.append(key, {}, {"embedding": np.asarray(features, np.float16)}, len(features))
+
+    def append_supports(self, key: str, instance_ids, features: np.ndarray) -> None:
+        """(m, D) features of a frame's labelled instances."""
+        self.supports.append(
+            key,
+            {},
+            {"instance_id": np.asarray(instance_ids, np.int32), "embedding": np.asarray(features, np.float16)},
+            len(instance_ids),
+        )
+
+    def finish(self) -> tuple[Path, Path]:
+        return self.candidates.finish(), self.supports.finish()
+
+    def close(self) -> None:
+        try:
+            self.candidates.close()
+        finally:
+            self.supports.close()
+
+
+class EmbeddingStore:
+    """Candidate and support embeddings read into memory for ranking."""
+
+    def __init__(self, candidate_path: Path, support_path: Path) -> None:
+        with RaggedTable(table_files(candidate_path)) as table:
+            self.candidate_attrs = table.attrs
+            self.candidate_keys = table.keys
+            self.candidate_start = table.start
+            self.candidate_embedding = table.read("embedding").astype(np.float32)
+        with RaggedTable(table_files(support_path)) as table:
+            self.support_attrs = table.attrs
+            ids = table.read("instance_id")
+            embedding = table.read("embedding").astype(np.float32)
+            start = table.start
+            self.support_row = {
+                f"{key}#{int(ids[r])}": r for i, key in enumerate(table.keys) for r in range(start[i], start[i + 1])
+            }
+            self.support_embedding = embedding
+        self._candidate_frame = {k: i for i, k in enumerate(self.candidate_keys)}
+        self.config = json.loads(self.candidate_attrs.get("config", "{}"))
+
+    def candidates_of(self, key: str) -> np.ndarray:
+        """(n, D) float32 features of a frame's candidates."""
+        i = self._candidate_frame[key]
+        return self.candidate_embedding[self.candidate_start[i] : self.candidate_start[i + 1]]
+
+    def support(self, key: str, instance_id: int) -> np.ndarray:
+        """(D,) float32 feature of one ground-truth instance."""
+        return self.support_embedding[self.support_row[f"{key}#{instance_id}"]]

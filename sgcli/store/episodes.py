@@ -1,0 +1,114 @@
+"""``episodes-<split>[-f<fold>]-<k>shot-s<seed>.h5``: sampled episodes with the classifier's choice.
+
+Schema ``sgcli.episodes/1``. attrs: ``schema``, ``dataset``, ``camera``,
+``split``, ``fold`` (-1 = none), ``shots``, ``seed``, ``support_mode``,
+``min_area``, ``segmentator``, ``embedder``, ``threshold`` (NaN = single-best
+mode), ``candidates_hash``, ``embeddings_hash``, ``config`` (JSON),
+``version``. Datasets, one row per episode:
+
+| name | shape | meaning |
+|---|---|---|
+| ``query`` | (n,) str | query frame key |
+| ``class_id`` | (n,) int32 | target class |
+| ``support_keys`` | (n, k) str | ``frame_key#instance_id`` of each support |
+| ``n_candidates`` | (n,) int32 | candidates the query has |
+| ``chosen_row`` | (n,) int64 | chosen candidate, row of the candidates file (-1 = none) |
+| ``similarity`` | (n,) float32 | its cosine similarity to the prototype |
+| ``top_rows`` | (n, 5) int64 | the five best candidate rows, -1 padded |
+| ``top_similarity`` | (n, 5) float32 | their similarities, NaN padded |
+| ``above/start`` | (n+1,) int64 | multi-instance: rows of episode i are ``above/rows[start[i]:start[i+1]]`` |
+| ``above/rows`` | (m,) int64 | candidate rows with similarity >= threshold, best first |
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from sgcli import __version__
+from sgcli.datasets.episodes import Episode, Support
+from sgcli.errors import SgcliError
+from sgcli.store.config_hash import canonical_json
+from sgcli.store.h5writer import atomic_h5
+from sgcli.store.ragged import TEXT
+
+SCHEMA = "sgcli.episodes/1"
+
+
+def episodes_name(split: str, fold: int | None, shots: int, seed: int, support_mode: str | None = None) -> str:
+    fold_part = "" if fold is None else f"-f{fold}"
+    mode_part = "" if support_mode in (None, "other-image") else f"-{support_mode}"
+    return f"episodes-{split}{fold_part}-{shots}shot-s{seed}{mode_part}.h5"
+
+
+@dataclass
+class EpisodeResults:
+    """Episodes with the classifier's choice, as arrays (one row per episode)."""
+
+    episodes: list[Episode]
+    n_candidates: np.ndarray
+    chosen_row: np.ndarray
+    similarity: np.ndarray
+    top_rows: np.ndarray
+    top_similarity: np.ndarray
+    above_start: np.ndarray
+    above_rows: np.ndarray
+    attrs: dict
+
+    def above(self, i: int) -> np.ndarray:
+        return self.above_rows[self.above_start[i] : self.above_start[i + 1]]
+
+
+def write_episodes(path: Path, results: EpisodeResults) -> Path:
+    shots = max((len(e.supports) for e in results.episodes), default=0)
+    with atomic_h5(path) as f:
+        for key, value in results.attrs.items():
+            f.attrs[key] = value
+        f.attrs["schema"] = SCHEMA
+        f.attrs["version"] = __version__
+        f.create_dataset("query", data=np.array([e.query for e in results.episodes], dtype=object), dtype=TEXT)
+        f.create_dataset("class_id", data=np.array([e.class_id for e in results.episodes], np.int32))
+        supports = np.array(
+            [[f"{s.key}#{s.instance_id}" for s in e.supports] for e in results.episodes], dtype=object
+        ).reshape(len(results.episodes), shots)
+        f.create_dataset("support_keys", data=supports, dtype=TEXT)
+        for name in ("n_candidates", "chosen_row", "similarity", "top_rows", "top_similarity"):
+            f.create_dataset(name, data=getattr(results, name))
+        f.create_dataset("above/start", data=results.above_start)
+        f.create_dataset("above/rows", data=results.above_rows)
+    return path
+
+
+def read_episodes(path: Path) -> EpisodeResults:
+    path = Path(path)
+    if not path.is_file():
+        raise SgcliError(f"{path}: no episodes file; run `sgcli score` for this split, shots and seed first")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("schema") != SCHEMA:
+                raise SgcliError(f"{path}: not an sgcli episodes file (schema {f.attrs.get('schema')!r})")
+            attrs = dict(f.attrs)
+            queries = [q.decode() if isinstance(q, bytes) else q for q in f["query"][:]]
+            classes = f["class_id"][:]
+            supports = [[s.decode() if isinstance(s, bytes) else s for s in row] for row in f["support_keys"][:]]
+            arrays = {n: f[n][:] for n in ("n_candidates", "chosen_row", "similarity", "top_rows", "top_similarity")}
+            above_start, above_rows = f["above/start"][:], f["above/rows"][:]
+    except OSError as exc:
+        raise SgcliError(f"{path}: not a readable HDF5 file ({exc}); rerun `sgcli score`") from None
+    episodes = [
+        Episode(q, int(c), tuple(Support(s.rsplit("#", 1)[0], int(s.rsplit("#", 1)[1])) for s in row))
+        for q, c, row in zip(queries, classes, supports)
+    ]
+    return EpisodeResults(episodes, above_start=above_start, above_rows=above_rows, attrs=attrs, **arrays)
+
+
+def config_json(config: dict) -> str:
+    return canonical_json(config)
+
+
+def attrs_config(results: EpisodeResults) -> dict:
+    return json.loads(results.attrs.get("config", "{}"))

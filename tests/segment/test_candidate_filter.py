@@ -1,0 +1,73 @@
+"""The paper's candidate filter on hand-made masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sgcli.errors import ConfigError
+from sgcli.segment import rle as rle_utils
+from sgcli.segment.base import Proposals, heatmap_shape, soft_heatmap
+from sgcli.segment.candidate_filter import FilterConfig, fill_plane, filter_candidates
+
+
+def proposals(masks: list[np.ndarray]) -> Proposals:
+    h, w = masks[0].shape
+    n = len(masks)
+    return Proposals(h, w, rle_utils.encode(np.stack(masks)), np.ones(n), np.ones(n), np.zeros((n, 2)))
+
+
+def scene():
+    """A 100x200 frame: a table (rows 20-99) with two object holes, a floor above it."""
+    h, w = 100, 200
+    table = np.zeros((h, w), bool)
+    table[20:, :] = True
+    on_table = np.zeros((h, w), bool)
+    on_table[40:60, 50:80] = True  # 600 px, inside the table's outline
+    table &= ~on_table
+    edge_object = np.zeros((h, w), bool)
+    edge_object[10:30, 100:120] = True  # 400 px, half above the table edge
+    table &= ~edge_object
+    off_table = np.zeros((h, w), bool)
+    off_table[0:15, 0:40] = True  # 600 px on the floor
+    tiny = np.zeros((h, w), bool)
+    tiny[70:74, 150:154] = True  # 16 px < 0.3 % of 20,000
+    return [on_table, table, edge_object, off_table, tiny]
+
+
+def test_rule_of_the_paper():
+    result = filter_candidates(proposals(scene()))
+    assert result.plane_index == 1  # the largest mask is the plane, never a candidate
+    # on_table stays; edge_object has exactly half inside -> stays; off_table and tiny go.
+    assert result.keep.tolist() == [0, 2]
+    plane = rle_utils.decode_one(result.plane_rle)
+    assert plane[50, 60]  # the object's hole is filled
+
+
+def test_thresholds_are_options():
+    masks = scene()
+    assert filter_candidates(proposals(masks), FilterConfig(min_inside=0.6)).keep.tolist() == [0]
+    assert filter_candidates(proposals(masks), FilterConfig(min_area=0.0)).keep.tolist() == [0, 2, 4]
+    assert filter_candidates(proposals(masks), FilterConfig(enabled=False)).keep.tolist() == [0, 1, 2, 3, 4]
+    with pytest.raises(ConfigError):
+        FilterConfig(plane_fill="blur")
+
+
+def test_plane_fill_modes():
+    plane = np.ones((50, 50), bool)
+    plane[20:30, 20:30] = False  # a hole
+    plane[0:10, 20:30] = False  # a notch at the border
+    holes = fill_plane(plane, "holes")
+    hull = fill_plane(plane, "convex-hull")
+    assert holes[25, 25] and hull[25, 25]
+    assert not holes[5, 25] and hull[5, 25]
+
+
+def test_soft_heatmap_matches_the_mask():
+    mask = np.zeros((120, 160), bool)
+    mask[30:90, 40:100] = True
+    heat = soft_heatmap(mask)
+    assert heat.shape == heatmap_shape(120, 160) == (192, 256) and heat.dtype == np.uint8
+    assert heat[96, 112] == 255 and heat[5, 5] == 0
+    binary = heat >= 128
+    assert abs(binary.mean() - mask.mean()) < 0.01

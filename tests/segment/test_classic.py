@@ -1,0 +1,264 @@
+"""The classic segmentator: recall on synthetic scenes, the real frames, the plane, determinism."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import scipy.io
+
+from sgcli.datasets.graspnet import GraspNetDataset
+from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
+from sgcli.datasets.records import Frame
+from sgcli.datasets.synth import SynthConfig, generate_synthetic
+from sgcli.errors import ConfigError
+from sgcli.segment import rle as rle_utils
+from sgcli.segment.base import Proposals, heatmap_shape
+from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
+from sgcli.segment.classic import ClassicConfig, ClassicSegmentator, fit_plane
+
+#: synthetic sets (seed, width, height), 4 scenes x 2 frames each; not the seeds tuned on
+SYNTH_SETS = ((21, 640, 480), (22, 640, 480), (23, 320, 240))
+MIN_AREA = FilterConfig().min_area
+
+
+def shared_dir() -> Path:
+    """``../shared`` beside the repository (``SGCLI_SHARED`` overrides)."""
+    default = Path(__file__).resolve().parents[2].parent / "shared"
+    return Path(os.environ.get("SGCLI_SHARED", default))
+
+
+@pytest.fixture(scope="module")
+def realdata() -> Path:
+    path = shared_dir() / "realdata"
+    if not path.is_dir():
+        pytest.fail(f"{path} is missing: the tests need ../shared/realdata beside the repository")
+    return path
+
+
+@pytest.fixture(scope="module")
+def segmentator() -> ClassicSegmentator:
+    return ClassicSegmentator()
+
+
+@pytest.fixture(scope="module")
+def synth_frames(tmp_path_factory) -> list[Frame]:
+    frames = []
+    for seed, width, height in SYNTH_SETS:
+        root = tmp_path_factory.mktemp(f"synth{seed}") / "graspnet"
+        generate_synthetic(
+            root,
+            SynthConfig(scenes=4, frames=2, classes=8, width=width, height=height, seed=seed),
+        )
+        dataset = GraspNetDataset(root)
+        for scene in sorted((root / "scenes").iterdir()):
+            for rgb in sorted((scene / "kinect" / "rgb").iterdir()):
+                frames.append(dataset.load(f"{scene.name}/kinect/{rgb.stem}"))
+    return frames
+
+
+@pytest.fixture(scope="module")
+def synth_results(synth_frames, segmentator) -> list[tuple[Frame, Proposals]]:
+    return [(frame, segmentator.propose(frame)) for frame in synth_frames]
+
+
+@pytest.fixture(scope="module")
+def graspnet_frame(realdata) -> tuple[Frame, np.ndarray]:
+    folder = realdata / "graspnet-kinect"
+    rgb = read_rgb(folder / "color.png")
+    depth = read_depth_mm(folder / "depth.png")
+    intrinsics = scipy.io.loadmat(folder / "meta.mat")["intrinsic_matrix"].astype(np.float64)
+    workspace = cv2.imread(str(folder / "workspace_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    frame = Frame("graspnet-kinect", rgb, depth, np.zeros(depth.shape, np.int32), {}, intrinsics)
+    return frame, workspace
+
+
+@pytest.fixture(scope="module")
+def ocid_frame(realdata) -> Frame:
+    folder = realdata / "ocid"
+    rgb = read_rgb(folder / "example_rgb_2018-08-21-11-40-54.png")
+    instances = read_label(folder / "example_mask_2018-08-21-11-40-54.png")
+    return Frame("ocid", rgb, None, instances, {}, None)
+
+
+def best_ious(
+    frame: Frame, proposals: Proposals, keep: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per ground-truth instance: best mask IoU among the kept proposals, and its area (px)."""
+    ids = [int(i) for i in np.unique(frame.instances) if i > 0]
+    gt = rle_utils.encode(np.stack([frame.instances == i for i in ids]))
+    kept = [proposals.rles[k] for k in keep]
+    ious = rle_utils.iou_matrix(kept, gt).max(axis=0) if kept else np.zeros(len(ids))
+    return ious, rle_utils.area(gt)
+
+
+# ---- synthetic scenes -------------------------------------------------------------------------
+
+
+def test_synthetic_recall_after_filter(synth_results):
+    hits = total = hits_all = total_all = 0
+    for frame, proposals in synth_results:
+        ious, areas = best_ious(frame, proposals, filter_candidates(proposals).keep)
+        # the filter drops masks under 0.3 % of the image, whatever the segmentator: objects
+        # smaller than that cannot be recalled by any backend, so they are counted apart
+        big = areas >= MIN_AREA * frame.width * frame.height
+        hits += int(((ious >= 0.5) & big).sum())
+        total += int(big.sum())
+        hits_all += int((ious >= 0.5).sum())
+        total_all += len(ious)
+    recall = hits / total
+    print(
+        f"\nsynthetic recall at IoU>=0.5 after the filter: {recall:.3f} ({hits}/{total}) "
+        f"of instances >= {MIN_AREA:.1%} of the image; "
+        f"{hits_all / total_all:.3f} ({hits_all}/{total_all}) of all instances"
+    )
+    assert recall >= 0.9
+    assert hits_all / total_all >= 0.85
+
+
+def test_plane_is_the_largest_proposal_and_removed(synth_results):
+    for frame, proposals in synth_results:
+        areas = proposals.areas
+        assert int(np.argmax(areas)) == 0
+        assert (areas[1:] < areas[0]).all()
+        result = filter_candidates(proposals)
+        assert result.plane_index == 0
+        assert 0 not in result.keep
+        plane = rle_utils.decode_one(proposals.rles[0])
+        # the plane is the table: almost none of its pixels lie on an object
+        assert (frame.instances[plane] > 0).mean() < 0.02
+        assert plane.mean() > 0.3
+
+
+def test_proposal_shapes(synth_results):
+    for frame, proposals in synth_results:
+        masks = rle_utils.decode(proposals.rles)
+        assert masks.shape == (len(proposals), frame.height, frame.width)
+        assert proposals.heatmaps is not None
+        assert proposals.heatmaps.shape == (
+            len(proposals),
+            *heatmap_shape(frame.height, frame.width),
+        )
+        assert proposals.heatmaps.dtype == np.uint8
+        assert ((proposals.scores > 0) & (proposals.scores <= 1)).all()
+        assert (proposals.stability == 1).all()
+        x = proposals.points[:, 0].astype(int)
+        y = proposals.points[:, 1].astype(int)
+        assert masks[np.arange(len(proposals)), y, x].all()  # each point lies on its mask
+        assert len(proposals) <= ClassicConfig().max_proposals
+
+
+def test_without_intrinsics(synth_frames, segmentator):
+    hits = total = 0
+    for frame in synth_frames[::3]:
+        no_k = Frame(frame.key, frame.rgb, frame.depth, frame.instances, {}, None)
+        proposals = segmentator.propose(no_k)
+        ious, areas = best_ious(no_k, proposals, filter_candidates(proposals).keep)
+        big = areas >= MIN_AREA * frame.width * frame.height
+        hits += int(((ious >= 0.5) & big).sum())
+        total += int(big.sum())
+    print(f"\nsynthetic recall without intrinsics: {hits / total:.3f} ({hits}/{total})")
+    assert hits / total >= 0.85
+
+
+def test_colour_fallback_without_depth(synth_frames, segmentator):
+    frame = synth_frames[0]
+    for depth in (None, np.full(frame.depth.shape, np.nan, np.float32)):
+        rgb_only = Frame(frame.key, frame.rgb, depth, frame.instances, {}, frame.intrinsics)
+        proposals = segmentator.propose(rgb_only)
+        assert len(proposals) > 1
+        assert int(np.argmax(proposals.areas)) == 0
+        ious, _ = best_ious(rgb_only, proposals, filter_candidates(proposals).keep)
+        assert (ious >= 0.5).mean() >= 0.5
+
+
+def test_deterministic(synth_frames, ocid_frame):
+    for frame in (synth_frames[0], synth_frames[-1], ocid_frame):
+        a = ClassicSegmentator(ClassicConfig(seed=3)).propose(frame)
+        b = ClassicSegmentator(ClassicConfig(seed=3)).propose(frame)
+        assert [r["counts"] for r in a.rles] == [r["counts"] for r in b.rles]
+        np.testing.assert_array_equal(a.scores, b.scores)
+        np.testing.assert_array_equal(a.heatmaps, b.heatmaps)
+
+
+# ---- real frames ------------------------------------------------------------------------------
+
+
+def test_graspnet_real_frame(graspnet_frame, segmentator):
+    frame, workspace = graspnet_frame
+    proposals = segmentator.propose(frame)
+    assert frame.rgb.shape == (720, 1280, 3)
+    masks = rle_utils.decode(proposals.rles)
+    assert masks.shape[1:] == (720, 1280)
+    result = filter_candidates(proposals)
+    assert result.plane_index == 0
+    plane = masks[0]
+    filled = rle_utils.decode_one(result.plane_rle)
+    cover = (filled & workspace).sum() / workspace.sum()
+    print(
+        f"\nGraspNet frame: {len(proposals)} proposals, {len(result.keep)} after the filter; "
+        f"plane covers {(plane & workspace).sum() / workspace.sum():.2f} of the workspace "
+        f"({cover:.2f} hull-filled); plane inlier score {proposals.scores[0]:.2f}"
+    )
+    # the green mat is the table: most of the workspace (a robot base fills the rest)
+    assert cover >= 0.7
+    assert (plane & workspace).sum() >= 0.4 * workspace.sum()
+    assert len(result.keep) >= 5
+    # the kept proposals are objects on the mat, not pieces of it
+    kept = masks[result.keep]
+    assert (kept & plane[None]).sum(axis=(1, 2)).max() <= 0.1 * kept.sum(axis=(1, 2)).min()
+
+
+def test_ocid_frame_without_depth(ocid_frame, segmentator):
+    proposals = segmentator.propose(ocid_frame)
+    assert proposals.heatmaps.shape == (len(proposals), *heatmap_shape(480, 640))
+    result = filter_candidates(proposals)
+    assert result.plane_index == 0
+    ious, _ = best_ious(ocid_frame, proposals, result.keep)
+    recall = float((ious >= 0.5).mean())
+    print(
+        f"\nOCID frame (no depth): {len(proposals)} proposals, {len(result.keep)} kept; "
+        f"recall at IoU>=0.5 {recall:.3f} ({int((ious >= 0.5).sum())}/{len(ious)}), "
+        f"best IoUs {np.round(ious, 2).tolist()}"
+    )
+    assert recall >= 0.3  # measured 0.54 (7 of 13): a colour-only fallback, not SAM
+
+
+# ---- pieces -----------------------------------------------------------------------------------
+
+
+def test_fit_plane_recovers_a_plane_among_outliers():
+    rng = np.random.default_rng(0)
+    normal = np.array([0.1, -0.5, -0.86])
+    normal /= np.linalg.norm(normal)
+    offset = 0.6
+    uv = rng.uniform(-0.3, 0.3, size=(3000, 2))
+    # points on n . X + d = 0, with noise, plus objects and a farther floor
+    base = np.cross(normal, [1.0, 0.0, 0.0])
+    base /= np.linalg.norm(base)
+    other = np.cross(normal, base)
+    on = -offset * normal + uv[:, :1] * base + uv[:, 1:] * other
+    on += rng.normal(0, 0.001, on.shape)
+    off = -offset * normal + rng.uniform(-0.3, 0.3, (1000, 1)) * base + 0.05 * normal
+    floor = -(offset + 0.7) * normal + rng.uniform(-0.5, 0.5, (800, 1)) * base
+    points = rng.permutation(np.concatenate([on, off, floor]))
+    n, d, fraction = fit_plane(points, np.random.default_rng(1), 200, 0.005)
+    assert d > 0
+    assert abs(abs(float(n @ normal)) - 1.0) < 1e-3
+    assert abs(d - offset) < 0.002
+    assert 0.5 < fraction < 0.7
+
+
+def test_config_is_json_and_validated():
+    config = ClassicSegmentator().config()
+    assert json.loads(json.dumps(config)) == config
+    assert config["seed"] == 0
+    assert ClassicSegmentator(ClassicConfig(seed=5)).config() != config
+    with pytest.raises(ConfigError):
+        ClassicConfig(min_height_m=0.0)
+    with pytest.raises(ConfigError):
+        ClassicConfig(max_proposals=0)
