@@ -13,7 +13,7 @@ import typer
 from typer.core import TyperGroup
 
 from sgcli import __version__
-from sgcli.cli import cache, data, propose, synth
+from sgcli.cli import cache, data, propose, score, synth
 from sgcli.cli._console import err_console, state
 from sgcli.errors import SgcliError
 
@@ -66,6 +66,7 @@ def _main(
 app.command("synth")(synth.synth)
 app.add_typer(data.app, name="data")
 app.command("propose")(propose.propose)
+app.command("score")(score.score)
 app.add_typer(cache.app, name="cache")
 
 

@@ -114,7 +114,8 @@ class ClassicConfig:
     # --- splitting touching objects (RGB-D) ---
     colour_split: bool = True  # split regions of touching objects by colour
     valley_m: float = 0.008  # least rise of each peak above the valley between two objects
-    level_step_m: float = 0.003  # spacing of the height levels a region is cut at (or 10 %)
+    level_step_m: float = 0.003  # least spacing of the height levels a region is cut at
+    level_growth: float = 0.1  # and the spacing as a fraction of the level, if larger
     edge_cost_m: float = 0.001  # flooding cost of a unit of colour gradient, in metres of height
     plateau_thickness: float = 0.2  # least inscribed radius / sqrt(area) of a step's plateau
     split_delta: float = 22.0  # least weighted-Lab distance between the two clusters' centres
@@ -759,7 +760,7 @@ class ClassicSegmentator(Segmentator):
                     if parts and self._shared(parts[0], parts[1]) <= c.split_enclosure:
                         return parts
             history.append(cut)
-            level += max(c.level_step_m, 0.1 * level)
+            level += max(c.level_step_m, c.level_growth * level)
         return None
 
     @staticmethod

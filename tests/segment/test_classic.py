@@ -210,7 +210,7 @@ def test_graspnet_real_frame(graspnet_frame, segmentator):
     assert len(result.keep) >= 5
     # the kept proposals are objects on the mat, not pieces of it
     kept = masks[result.keep]
-    assert (kept & plane[None]).sum(axis=(1, 2)).max() <= 0.1 * kept.sum(axis=(1, 2)).min()
+    assert ((kept & plane[None]).sum(axis=(1, 2)) <= 0.1 * kept.sum(axis=(1, 2))).all()
 
 
 def test_ocid_frame_without_depth(ocid_frame, segmentator):

@@ -1,0 +1,89 @@
+"""``sgcli score``: rank each episode's candidates against its support prototype."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.datasets.episodes import SUPPORT_MODES
+from sgcli.datasets.registry import open_dataset, resolve_root
+from sgcli.errors import ConfigError
+from sgcli.fewshot.crops import CropConfig
+from sgcli.fewshot.registry import EMBEDDERS, build_embedder
+from sgcli.fewshot.score import run_calibration, run_score
+from sgcli.segment.registry import SEGMENTATORS
+
+MODEL = "Scorer options"
+
+
+def score(
+    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    split: Annotated[str, typer.Option(help="Split whose episodes are scored.")],
+    fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
+    shots: Annotated[int, typer.Option(help="Supports per episode (k).")] = 1,
+    episodes: Annotated[int | None, typer.Option("--episodes", "-n", help="Number of episodes (enumerated splits: all by default).")] = None,
+    seed: Annotated[int, typer.Option(help="Episode sampling seed.")] = 0,
+    scorer: Annotated[str, typer.Option(help=f"Embedder: {', '.join(EMBEDDERS)}.")] = "handcrafted",
+    segmentator: Annotated[str, typer.Option(help=f"Whose candidates to rank: {', '.join(SEGMENTATORS)}.")] = "classic",
+    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
+    camera: Annotated[str, typer.Option(help="GraspNet camera: kinect or realsense.")] = "kinect",
+    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    support_mode: Annotated[str | None, typer.Option(help=f"{' or '.join(SUPPORT_MODES)} (default: the split's protocol).")] = None,
+    min_area: Annotated[float | None, typer.Option(help="Fraction of the frame a query class and support must cover.")] = None,
+    multi_instance: Annotated[bool, typer.Option(help="Keep every candidate above --threshold; 'absent' when none.")] = False,
+    threshold: Annotated[float | None, typer.Option(help="Cosine similarity threshold of --multi-instance.")] = None,
+    calibrate: Annotated[bool, typer.Option(help="Pick --threshold on this (validation) split and print its precision/recall.")] = False,
+    checkpoint: Annotated[Path | None, typer.Option(help="PMF best.pth or DINO backbone .pth.", rich_help_panel=MODEL)] = None,
+    arch: Annotated[str | None, typer.Option(help="ViT arch (default: read from the checkpoint).", rich_help_panel=MODEL)] = None,
+    input_size: Annotated[int | None, typer.Option(help="Crop size (default: PMF 128, DINO 224).", rich_help_panel=MODEL)] = None,
+    batch_size: Annotated[int, typer.Option(help="Crops per forward pass.", rich_help_panel=MODEL)] = 64,
+    device: Annotated[str, typer.Option(help="cpu or cuda.", rich_help_panel=MODEL)] = "cpu",
+    crop_margin: Annotated[float, typer.Option(help="Crop margin, fraction of the box's longer side.", rich_help_panel=MODEL)] = 0.1,
+    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+    force: Annotated[bool, typer.Option(help="Replace embedding caches of another configuration.")] = False,
+) -> None:
+    """Embed candidates and supports once (cached), then choose the best candidate per episode."""
+    if multi_instance and threshold is None:
+        raise ConfigError("--multi-instance needs --threshold T (find one with `sgcli score --calibrate`)")
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    embedder = build_embedder(
+        scorer, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
+    )
+    if calibrate:
+        with progress_bar(f"embed {scorer}") as progress:
+            result = run_calibration(
+                reader, split, fold, shots, episodes, seed, cache_dir(cache), segmentator, embedder,
+                CropConfig(margin=crop_margin), support_mode, min_area, force, progress,
+            )  # fmt: skip
+        console.print(
+            f"threshold {result.threshold:.4f}: 'target present' precision {result.precision:.3f}, "
+            f"recall {result.recall:.3f}, F1 {result.f1:.3f} on {result.positives} episodes with the target "
+            f"and {result.negatives} without; use --multi-instance --threshold {result.threshold:.4f}"
+        )
+        return
+    with progress_bar(f"embed {scorer}") as progress:
+        summary = run_score(
+            reader,
+            split,
+            fold,
+            shots,
+            episodes,
+            seed,
+            cache_dir(cache),
+            segmentator,
+            embedder,
+            CropConfig(margin=crop_margin),
+            support_mode,
+            min_area,
+            threshold if multi_instance else None,
+            force,
+            progress,
+        )
+    console.print(
+        f"{summary.episodes_path}: {summary.episodes} episodes ({summary.chosen_rate:.0%} with a candidate); "
+        f"embedded {summary.crops_embedded} crops of {summary.frames_embedded} frames in {summary.embed_seconds:.1f} s, "
+        f"ranked in {summary.rank_seconds:.2f} s"
+    )

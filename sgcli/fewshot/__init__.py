@@ -1,0 +1,1 @@
+"""Few-shot classification: embedders behind one interface, masked crops, prototypes and ranking."""

@@ -1,0 +1,47 @@
+"""The embedder interface and its registry contract.
+
+An embedder maps masked crops (``sgcli.fewshot.crops``) to L2-normalised
+feature vectors; the inverted few-shot classifier compares them by cosine
+similarity. A new embedder is one module and one line in
+``sgcli.fewshot.registry.EMBEDDERS``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class Embedder(ABC):
+    """Masked crops -> unit feature vectors."""
+
+    #: registry name, stored in the cache
+    name: str = ""
+    #: side of the square crops it takes, pixels
+    input_size: int = 224
+    #: feature dimension
+    dim: int = 0
+
+    @abstractmethod
+    def config(self) -> dict:
+        """JSON-serialisable settings that change the features (hashed into the cache)."""
+
+    @abstractmethod
+    def embed(self, crops: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """Features of a batch.
+
+        Args:
+            crops: (N, S, S, 3) uint8 RGB masked crops, S = ``input_size``.
+            masks: (N, S, S) bool, the mask inside each crop.
+
+        Returns:
+            (N, D) float32, each row of unit L2 norm.
+        """
+
+
+def l2_normalise(features: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    """Rows scaled to unit L2 norm (zero rows stay zero)."""
+    features = np.asarray(features, np.float32)
+    norms = np.linalg.norm(features, axis=1, keepdims=True)
+    return features / np.maximum(norms, eps)

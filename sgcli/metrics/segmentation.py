@@ -1,0 +1,59 @@
+"""Few-shot segmentation metrics with PFENet's / HSNet's per-class accumulation.
+
+For each class c, intersection and union of the predicted mask and the
+ground truth (the class's semantic mask: all its instances) are summed over
+all of its episodes; IoU_c = sum(I) / sum(U); mIoU is the mean over the
+classes. This is not the mean of per-episode IoUs, which weighs small objects
+and empty predictions differently. FB-IoU is the mean of the accumulated
+foreground and background IoUs (over all episodes, not per class).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def mask_iou(pred: np.ndarray, gt: np.ndarray) -> float:
+    """IoU of two (H, W) bool masks (1.0 when both are empty)."""
+    union = np.logical_or(pred, gt).sum()
+    return float(np.logical_and(pred, gt).sum() / union) if union else 1.0
+
+
+@dataclass
+class IoUAccumulator:
+    """Accumulates intersection and union per class over episodes."""
+
+    intersection: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    union: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    background_intersection: int = 0
+    background_union: int = 0
+    foreground_intersection: int = 0
+    foreground_union: int = 0
+
+    def add(self, class_id: int, pred: np.ndarray, gt: np.ndarray) -> float:
+        """Add one episode; returns its own IoU (for the per-episode file)."""
+        pred, gt = np.asarray(pred, bool), np.asarray(gt, bool)
+        inter = int(np.logical_and(pred, gt).sum())
+        union = int(np.logical_or(pred, gt).sum())
+        self.intersection[class_id] += inter
+        self.union[class_id] += union
+        self.foreground_intersection += inter
+        self.foreground_union += union
+        self.background_intersection += int(np.logical_and(~pred, ~gt).sum())
+        self.background_union += int(np.logical_or(~pred, ~gt).sum())
+        return inter / union if union else 1.0
+
+    def class_iou(self) -> dict[int, float]:
+        return {c: self.intersection[c] / self.union[c] if self.union[c] else 1.0 for c in sorted(self.union)}
+
+    def miou(self) -> float:
+        ious = list(self.class_iou().values())
+        return float(np.mean(ious)) if ious else float("nan")
+
+    def fb_iou(self) -> float:
+        fg = self.foreground_intersection / self.foreground_union if self.foreground_union else 1.0
+        bg = self.background_intersection / self.background_union if self.background_union else 1.0
+        return (fg + bg) / 2

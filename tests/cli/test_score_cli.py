@@ -1,0 +1,76 @@
+"""``sgcli score`` through the CLI, on GraspNet-layout synthetic data and the OCID fixture."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from sgcli.cli import app
+from sgcli.store.episodes import read_episodes
+from tests.datasets import ocid_fixture
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, ["--quiet", *[str(a) for a in args]])
+
+
+@pytest.fixture(scope="module")
+def proposed(synth_root, tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    result = invoke("propose", "graspnet", "--root", synth_root, "--cache", cache)
+    assert result.exit_code == 0, result.output
+    return cache
+
+
+@pytest.mark.parametrize(
+    "split_args", [["--split", "10i", "--fold", "0"], ["--split", "similar"], ["--split", "train"], ["--split", "novel"]]
+)
+def test_score_every_graspnet_split(synth_root, proposed, split_args):
+    args = ["score", "graspnet", "--root", synth_root, "--cache", proposed, *split_args, "--shots", 1, "-n", 20]
+    result = invoke(*args)
+    assert result.exit_code == 0, result.output
+    assert "20 episodes" in result.output
+
+
+def test_calibrate_then_multi_instance(synth_root, proposed):
+    base = ["score", "graspnet", "--root", synth_root, "--cache", proposed, "--split", "seen", "-n", 30]
+    result = invoke(*base, "--calibrate")
+    assert result.exit_code == 0, result.output
+    assert "precision" in result.output and "recall" in result.output
+    threshold = result.output.split("--threshold ")[-1].split()[0]
+    result = invoke(*base, "--multi-instance", "--threshold", threshold)
+    assert result.exit_code == 0, result.output
+    assert invoke(*base, "--multi-instance").exit_code == 2
+
+
+def test_ocid_object_split_both_support_modes(tmp_path):
+    root = tmp_path / "ocid"
+    ocid_fixture.build_ocid_fixture(root)
+    cache = tmp_path / "cache"
+    assert invoke("propose", "ocid", "--root", root, "--cache", cache).exit_code == 0
+    for mode in ("same-image", "other-image"):
+        result = invoke("score", "ocid", "--root", root, "--cache", cache, "--split", "object", "--support-mode", mode)
+        if mode == "other-image":
+            # The fixture has one validation sequence: no support from another sequence exists.
+            assert result.exit_code == 2 and "no usable episode" in result.output
+            continue
+        assert result.exit_code == 0, result.output
+        path = cache / "ocid" / "classic+handcrafted" / "episodes-object-1shot-s0-same-image.h5"
+        results = read_episodes(path)
+        assert results.attrs["support_mode"] == "same-image"
+        assert all(e.supports[0].key == e.query for e in results.episodes)
+        assert {e.class_id for e in results.episodes} <= {8, 2, 20, 3, 19, 26, 21, 10}
+
+
+def test_score_bad_input(synth_root, tmp_path):
+    base = ["score", "graspnet", "--root", synth_root, "--cache", tmp_path, "--split", "seen", "-n", 5]
+    result = invoke(*base)
+    assert result.exit_code == 2 and "sgcli propose" in result.output
+    result = invoke(*base, "--scorer", "pmf")
+    assert result.exit_code == 2 and "--checkpoint" in result.output
+    bad = tmp_path / "resnet.pth"
+    bad.write_bytes(b"\x00garbage")
+    result = invoke(*base, "--scorer", "dino", "--checkpoint", bad)
+    assert result.exit_code == 2 and "resnet.pth" in result.output
