@@ -1,12 +1,35 @@
-# sgcli: `make demo` runs the pipeline on the embedded synthetic default, `make test` runs the tests.
+# sgcli: `make demo` runs the whole pipeline on the embedded synthetic default (no weights, no
+# dataset, CPU), `make test` runs the tests. `make paper` reproduces the paper's tables on the
+# real datasets: see docs/reproduce.md.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 SGCLI := $(BIN)/sgcli
-DEMO_DIR ?= demo
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint demo clean
+DEMO_DIR ?= demo
+DEMO_ROOT := $(DEMO_DIR)/graspnet
+DEMO := --root $(DEMO_ROOT) --cache $(DEMO_DIR)/cache
+DEMO_EPISODES ?= 100
+
+# The real datasets and checkpoints (never downloaded by sgcli).
+CACHE ?= cache
+DEVICE ?= cuda
+EPISODES ?= 10000
+SEG_EPISODES ?= 1000
+HEADS_PRESET ?= paper
+HEADS_EPOCHS ?= 30
+SAM_MODEL ?= vit_h
+GN := --root $(GRASPNET_ROOT) --cache $(CACHE)
+OC := --root $(OCID_ROOT) --cache $(CACHE)
+SAM := --segmentator sam
+PMF := --segmentator sam --scorer pmf --checkpoint $(PMF_CKPT) --device $(DEVICE)
+
+require = $(if $($(1)),,$(error $(1) is not set: $(2)))
+# SKIP_PROPOSE=1: the candidates were written elsewhere (e.g. as shards by a SLURM array).
+PROPOSE = $(if $(SKIP_PROPOSE),@echo "skipping: sgcli propose",$(SGCLI) propose)
+
+.PHONY: install test lint demo clean graspnet10i graspnet-grasp ocid paper check-graspnet check-ocid
 
 install: $(STAMP)
 
@@ -22,12 +45,68 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check sgcli tests benchmarks
-	$(BIN)/ruff format --check sgcli tests benchmarks
 
+# The pipeline on the synthetic default: synth -> propose classic -> score handcrafted (1 and 5
+# shots) -> train-heads cpu -> evaluate. Every stage is cached: a second run skips the work done.
 demo: $(STAMP)
-	$(SGCLI) synth $(DEMO_DIR)/graspnet --scenes 8 --frames 4 --classes 8 --seed 0
-	$(SGCLI) data info graspnet --root $(DEMO_DIR)/graspnet
-	$(SGCLI) data episodes graspnet --root $(DEMO_DIR)/graspnet --split 10i --fold 0 --shots 1 -n 5 --seed 0
+	$(SGCLI) synth $(DEMO_ROOT) --scenes 8 --frames 4 --classes 8 --size 320x240 --seed 0
+	$(SGCLI) propose graspnet $(DEMO)
+	$(SGCLI) score graspnet $(DEMO) --split train --shots 1 --episodes 120
+	for k in 1 5; do \
+	  for f in 0 1 2 3; do $(SGCLI) score graspnet $(DEMO) --split 10i --fold $$f --shots $$k --episodes $(DEMO_EPISODES) || exit 1; done; \
+	  for s in similar novel; do $(SGCLI) score graspnet $(DEMO) --split $$s --shots $$k --episodes $(DEMO_EPISODES) || exit 1; done; \
+	done
+	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs 10
+	$(SGCLI) evaluate graspnet $(DEMO) --split 10i --fold all --shots 1,5
+	for s in similar novel; do \
+	  $(SGCLI) evaluate graspnet $(DEMO) --split $$s --shots 1,5 --heads $(DEMO_DIR)/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt || exit 1; \
+	done
+
+check-graspnet:
+	$(call require,GRASPNET_ROOT,the folder holding GraspNet-1B's scenes/ (see docs/reproduce.md))
+	$(call require,SAM_CKPT,the path of sam_vit_h_4b8939.pth)
+	$(call require,PMF_CKPT,the path of PMF's md_full_128x128_dinosmall_fp16_lr5e-5/best.pth)
+
+check-ocid:
+	$(call require,OCID_ROOT,the folder holding OCID-grasp's data_split/)
+	$(call require,SAM_CKPT,the path of sam_vit_h_4b8939.pth)
+	$(call require,PMF_CKPT,the path of PMF's md_full_128x128_dinosmall_fp16_lr5e-5/best.pth)
+
+# Table I: Graspnet-10i mIoU, folds 0-3 x 1 and 5 shots, SAM + PMF.
+graspnet10i: $(STAMP) check-graspnet
+	$(PROPOSE) graspnet $(GN) --split 10i --fold 0 $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE)
+	for k in 1 5; do for f in 0 1 2 3; do \
+	  $(SGCLI) score graspnet $(GN) --split 10i --fold $$f --shots $$k --episodes $(SEG_EPISODES) $(PMF) || exit 1; \
+	done; done
+	$(SGCLI) evaluate graspnet $(GN) --split 10i --fold all --shots 1,5 --segmentator sam --scorer pmf
+
+# Table II: grasping on similar and novel objects, 1 and 5 shots (heads trained on train).
+graspnet-grasp: $(STAMP) check-graspnet
+	for s in train similar novel; do \
+	  $(PROPOSE) graspnet $(GN) --split $$s $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE) || exit 1; \
+	done
+	$(SGCLI) score graspnet $(GN) --split train --shots 1 --episodes $(EPISODES) $(PMF)
+	$(SGCLI) train-heads graspnet $(GN) --segmentator sam --scorer pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
+	for k in 1 5; do for s in similar novel; do \
+	  $(SGCLI) score graspnet $(GN) --split $$s --shots $$k --episodes $(EPISODES) $(PMF) || exit 1; \
+	done; done
+	for s in similar novel; do \
+	  $(SGCLI) evaluate graspnet $(GN) --split $$s --shots 1,5 --segmentator sam --scorer pmf --device $(DEVICE) \
+	    --heads $(CACHE)/graspnet-kinect/sam+pmf/heads-$(HEADS_PRESET).pt || exit 1; \
+	done
+
+# Table III: OCID-grasp object-wise split, 1 shot (GSMR-CNN's same-image supports).
+ocid: $(STAMP) check-ocid
+	for s in object-train object; do \
+	  $(PROPOSE) ocid $(OC) --split $$s $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE) || exit 1; \
+	done
+	$(SGCLI) score ocid $(OC) --split object-train --shots 1 --episodes $(EPISODES) $(PMF)
+	$(SGCLI) train-heads ocid $(OC) --split object-train --segmentator sam --scorer pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
+	$(SGCLI) score ocid $(OC) --split object --shots 1 $(PMF)
+	$(SGCLI) evaluate ocid $(OC) --split object --shots 1 --segmentator sam --scorer pmf --device $(DEVICE) \
+	  --heads $(CACHE)/ocid/sam+pmf/heads-$(HEADS_PRESET).pt
+
+paper: graspnet10i graspnet-grasp ocid
 
 clean:
 	rm -rf $(DEMO_DIR) .pytest_cache

@@ -10,13 +10,20 @@ survivors), so the decoder is shaped as in the tests
 (``tests/segment/test_sam.py::shape_sam``): each point gives nested blobs
 around it, and the filters and NMS keep a realistic share.
 
-Both implementations call ``SamPredictor.set_image`` once per frame, so the
-image encoder costs both the same. It is timed once; the post-encoder
-timings reuse the ViT trunk's output for this image (the neck, the
-preprocessing and everything after still run), and end-to-end = encoder +
-post-encoder (``--end-to-end`` measures it directly instead, two encoder
-runs more per repeat). Peak memory is the rise of the process's peak RSS
-during each run (``/proc/self/clear_refs``), where Linux allows it.
+Both implementations call ``SamPredictor.set_image`` once per frame and
+``model.mask_decoder`` once per point batch with the same inputs, so those
+cost both the same: the encoder is timed once, the decoder in one recording
+run of the official generator, and then both are timed with the ViT trunk's
+output cached for this image (the neck and preprocessing still run) and the
+decoder's outputs replayed call by call: what remains is exactly the work
+that differs (upsampling, filters, NMS, RLE, outputs). That part is timed at
+the run's thread count and single-threaded (steadier on a busy host);
+post-encoder and end-to-end add the shared encoder and decoder times
+(``--end-to-end`` measures end-to-end directly instead). Peak memory is the
+rise of the process's peak RSS during each replayed run
+(``/proc/self/clear_refs``), where Linux allows it. On a CPU the vit_b mask
+decoder (a two-way transformer over 64x64 image tokens for every prompt)
+dominates post-encoder time; on a GPU it does not.
 
     .venv/bin/python benchmarks/bench_sam.py --points-per-side 16 --size 640 --repeats 1
 """

@@ -33,18 +33,26 @@ class IoUAccumulator:
     foreground_intersection: int = 0
     foreground_union: int = 0
 
-    def add(self, class_id: int, pred: np.ndarray, gt: np.ndarray) -> float:
-        """Add one episode; returns its own IoU (for the per-episode file)."""
+    def add(self, class_id: int, pred: np.ndarray, gt: np.ndarray) -> dict[str, int]:
+        """Add one episode; returns its pixel counts (for the per-episode file)."""
         pred, gt = np.asarray(pred, bool), np.asarray(gt, bool)
-        inter = int(np.logical_and(pred, gt).sum())
-        union = int(np.logical_or(pred, gt).sum())
-        self.intersection[class_id] += inter
-        self.union[class_id] += union
-        self.foreground_intersection += inter
-        self.foreground_union += union
-        self.background_intersection += int(np.logical_and(~pred, ~gt).sum())
-        self.background_union += int(np.logical_or(~pred, ~gt).sum())
-        return inter / union if union else 1.0
+        counts = {
+            "intersection": int(np.logical_and(pred, gt).sum()),
+            "union": int(np.logical_or(pred, gt).sum()),
+            "bg_intersection": int(np.logical_and(~pred, ~gt).sum()),
+            "bg_union": int(np.logical_or(~pred, ~gt).sum()),
+        }
+        self.add_counts(class_id, counts)
+        return counts
+
+    def add_counts(self, class_id: int, counts: dict[str, int]) -> None:
+        """Add one episode's pixel counts (as :meth:`add` returns them)."""
+        self.intersection[class_id] += counts["intersection"]
+        self.union[class_id] += counts["union"]
+        self.foreground_intersection += counts["intersection"]
+        self.foreground_union += counts["union"]
+        self.background_intersection += counts["bg_intersection"]
+        self.background_union += counts["bg_union"]
 
     def class_iou(self) -> dict[int, float]:
         return {c: self.intersection[c] / self.union[c] if self.union[c] else 1.0 for c in sorted(self.union)}

@@ -1,0 +1,87 @@
+"""``sgcli evaluate``: the paper's metrics from the cached stages, as tables and files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.datasets.registry import open_dataset, resolve_root
+from sgcli.errors import ConfigError
+from sgcli.metrics.evaluate import run_evaluate
+
+
+def parse_ints(text: str, what: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"--{what} {text!r}: expected integers separated by commas, e.g. 1,5") from None
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{100 * value:.1f}"
+
+
+def evaluate(
+    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    split: Annotated[str, typer.Option(help="Split to evaluate.")],
+    fold: Annotated[str | None, typer.Option(help="Fold(s) of a folded split: 0, 0,1 or all.")] = None,
+    shots: Annotated[str, typer.Option(help="Shot counts, e.g. 1 or 1,5.")] = "1",
+    seed: Annotated[int, typer.Option(help="Seed of the episodes files.")] = 0,
+    heads: Annotated[Path | None, typer.Option(help="Heads checkpoint: adds A_sem and A_semGR.")] = None,
+    segmentator: Annotated[str, typer.Option(help="Whose candidates.")] = "classic",
+    scorer: Annotated[str, typer.Option(help="Whose episodes.")] = "handcrafted",
+    support_mode: Annotated[str | None, typer.Option(help="Support mode of the episodes (default: the split's).")] = None,
+    iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons) or raster (GG-CNN's pixel counting).")] = "exact",
+    output: Annotated[Path | None, typer.Option(help="Results folder (default: in the cache).")] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda (heads).")] = "cpu",
+    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
+    camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
+    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+) -> None:
+    """mIoU, FB-IoU, COCO AP / AP50 / AR1, A_sem and A_semGR of scored episodes."""
+    if iou_mode not in ("exact", "raster"):
+        raise ConfigError(f"--iou-mode {iou_mode!r}: choose exact or raster")
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    n_folds = reader.folded_splits.get(split)
+    if fold == "all":
+        if n_folds is None:
+            raise ConfigError(f"split {split!r} has no folds; drop --fold")
+        folds = list(range(n_folds))
+    elif fold is None:
+        folds = [None]
+    else:
+        folds = parse_ints(fold, "fold")
+    shot_list = parse_ints(shots, "shots")
+    with progress_bar("evaluate") as progress:
+        runs, out_dir = run_evaluate(
+            reader, split, folds, shot_list, seed, cache_dir(cache), segmentator, scorer, heads, output,
+            iou_mode, device, support_mode, progress,
+        )  # fmt: skip
+    table = Table(title=f"{dataset} {split}: {segmentator} + {scorer} (%, seed {seed})")
+    columns = ["fold", "shots", "episodes", "mIoU", "FB-IoU", "AP", "AP50", "AR1", "A_sem", "A_semGR"]
+    if any(r.present_precision is not None for r in runs):
+        columns += ["present P", "present R"]
+    for c in columns:
+        table.add_column(c, justify="right")
+    for r in runs:
+        cells = ["" if r.fold is None else str(r.fold), str(r.shots), str(r.episodes)]
+        cells += [_fmt(v) for v in (r.miou, r.fb_iou, r.ap, r.ap50, r.ar1, r.a_sem, r.a_sem_gr)]
+        if len(columns) > 10:
+            cells += [_fmt(r.present_precision), _fmt(r.present_recall)]
+        table.add_row(*cells)
+    if len(folds) > 1:
+        for k in shot_list:
+            group = [r for r in runs if r.shots == k]
+            mean = lambda name: sum(getattr(r, name) for r in group) / len(group)  # noqa: E731
+            grasp = group[0].a_sem is not None
+            cells = ["mean", str(k), str(sum(r.episodes for r in group))]
+            cells += [_fmt(mean(m)) for m in ("miou", "fb_iou", "ap", "ap50", "ar1")]
+            cells += [_fmt(mean("a_sem")) if grasp else "-", _fmt(mean("a_sem_gr")) if grasp else "-"]
+            table.add_row(*cells + [""] * (len(columns) - len(cells)), style="bold")
+    console.print(table)
+    console.print(f"results, Markdown table, per-episode files and COCO json in {out_dir}")

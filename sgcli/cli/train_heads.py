@@ -1,0 +1,68 @@
+"""``sgcli train-heads``: train the quality, angle and width heads on the train split's episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.datasets.index import build_index
+from sgcli.datasets.registry import open_dataset, resolve_root
+from sgcli.errors import SgcliError
+from sgcli.fewshot.score import ScorePaths, open_candidates
+from sgcli.grasp.heads import HEADS, PRESETS
+from sgcli.grasp.train import HEATMAP_SOURCES, samples_from_episodes, train_heads
+from sgcli.store.episodes import episodes_name, read_episodes
+
+
+def heads_path(paths: ScorePaths, preset: str, heatmap: str) -> Path:
+    suffix = "" if heatmap == "candidate" else f"-{heatmap}"
+    return paths.folder / f"heads-{preset}{suffix}.pt"
+
+
+def train_heads_command(
+    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    split: Annotated[str, typer.Option(help="Split whose episodes train the heads.")] = "train",
+    preset: Annotated[str, typer.Option(help=f"Channel widths and grid size: {', '.join(PRESETS)}.")] = "cpu",
+    epochs: Annotated[int, typer.Option(help="Train each head to this many epochs (resumes a checkpoint).")] = 10,
+    heads: Annotated[str, typer.Option(help="Comma-separated heads to train.")] = ",".join(HEADS),
+    heatmap: Annotated[str, typer.Option(help=f"H_q source: {' or '.join(HEATMAP_SOURCES)} (gt: the ground-truth mask).")] = "candidate",
+    shots: Annotated[int, typer.Option(help="Shots of the episodes file to train on.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the episodes file, and of training.")] = 0,
+    segmentator: Annotated[str, typer.Option(help="Whose candidates (heatmaps).")] = "classic",
+    scorer: Annotated[str, typer.Option(help="Whose choices (episodes file).")] = "handcrafted",
+    out: Annotated[Path | None, typer.Option(help="Checkpoint path (default: in the cache).")] = None,
+    batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
+    lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
+    camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
+    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+) -> None:
+    """Train the three UNet heads on depth + the chosen candidate's heatmap (never runs a segmentator)."""
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    paths = ScorePaths.of(cache_dir(cache), reader, segmentator, scorer)
+    episodes_path = paths.folder / episodes_name(split, None, shots, seed, reader.episode_protocol(split).support_mode)
+    results = read_episodes(episodes_path)
+    if results.attrs.get("dataset") != reader.name:
+        raise SgcliError(f"{episodes_path}: episodes of {results.attrs.get('dataset')!r}, not {reader.name}; pass the right --cache")
+    index = build_index(reader, reader.frame_refs(split), cache_dir(cache))
+    samples = samples_from_episodes(results, heatmap, index)
+    out = out or heads_path(paths, preset, heatmap)
+    chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
+    with progress_bar("train") as bar, open_candidates(paths.candidates) as candidates:
+        def progress(head, epoch, step, steps, loss):
+            bar((epoch - start_epochs.get(head, 0)) * steps + step, (epochs - start_epochs.get(head, 0)) * steps)
+
+        start_epochs: dict[str, int] = {}
+        checkpoint = train_heads(
+            reader, samples, candidates, out, preset, epochs, chosen, heatmap, device, seed, batch_size, lr, progress
+        )
+    for head in chosen:
+        losses = checkpoint.losses.get(head, [])
+        trend = f"{losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch run"
+        console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}")
+    console.print(f"{out}: {len(samples)} samples, preset {preset}, heatmap {heatmap}")

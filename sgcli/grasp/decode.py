@@ -1,0 +1,92 @@
+"""Decoding a grasp from the heads' maps (METHOD.md section 2).
+
+Q_f is the quality head's softmax foreground. The pixels at or above 95 % of
+its maximum are split into 8-connected regions; the region with the most
+pixels wins (ties: a seeded random choice); its pixel nearest the region's
+centroid is the grasp centre; the angle and width are the bin centres of the
+angle and width heads' classes there (the width head's background class is
+never chosen); the jaw is half the opening (h = w / 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sgcli.grasp.bins import Bins
+from sgcli.grasp.geometry import mm_to_pixels
+from sgcli.grasp.targets import WorkGrid, centre_depth
+
+PEAK_FRACTION = 0.95
+
+
+@dataclass
+class DecodedGrasp:
+    """A grasp in frame pixels: ``rect`` (5,) ``[x, y, theta, w, h]`` and its quality Q_f."""
+
+    rect: np.ndarray
+    quality: float
+
+
+def softmax(logits: np.ndarray, axis: int = 0) -> np.ndarray:
+    z = logits - logits.max(axis=axis, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=axis, keepdims=True)
+
+
+def decode_grasp(
+    quality_logits: np.ndarray,
+    angle_logits: np.ndarray,
+    width_logits: np.ndarray,
+    grid: WorkGrid,
+    bins: Bins,
+    depth: np.ndarray | None,
+    fx: float | None,
+    rng: np.random.Generator,
+) -> DecodedGrasp:
+    """The grasp of one frame from the heads' logits (each (C, Hp, Wp) on the padded grid)."""
+    gh, gw = grid.grid_height, grid.grid_width
+    q = softmax(quality_logits[:, :gh, :gw].astype(np.float64))[1]
+    peak = q >= PEAK_FRACTION * q.max()
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(peak.astype(np.uint8), connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    best = np.flatnonzero(areas == areas.max()) + 1
+    region = int(best[0] if len(best) == 1 else rng.choice(best))
+    ys, xs = np.nonzero(labels == region)
+    cx, cy = centroids[region]
+    nearest = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
+    gx, gy = int(xs[nearest]), int(ys[nearest])
+    theta = float(bins.angle_centre(int(np.argmax(angle_logits[:, gy, gx]))))
+    width_class = int(np.argmax(width_logits[1:, gy, gx])) + 1
+    width = float(bins.width_centre(width_class))
+    x, y = gx / grid.scale, gy / grid.scale
+    if bins.width_unit == "mm":
+        z = centre_depth(depth, x, y) if depth is not None else float("nan")
+        if not np.isfinite(z) and depth is not None and np.isfinite(depth).any():
+            z = float(np.nanmedian(depth))
+        width_px = float(mm_to_pixels(width, z, fx))
+    else:
+        width_px = width
+    return DecodedGrasp(np.array([x, y, theta, width_px, width_px / 2], np.float64), float(q[gy, gx]))
+
+
+def peak_baseline(heatmap: np.ndarray, height: int, width: int, theta: float, width_px: float) -> np.ndarray:
+    """A fixed baseline grasp: at the heatmap's peak, with a given angle and opening.
+
+    Args:
+        heatmap: (h, w) heatmap of the chosen candidate (any resolution of the frame's aspect).
+        height, width: the frame's size.
+        theta, width_px: the angle (radians) and opening (pixels) to use, e.g. the
+            median of the training grasps.
+
+    Returns:
+        (5,) rectangle in frame pixels (the peak pixel nearest the centroid of the peak values).
+    """
+    h, w = heatmap.shape
+    ys, xs = np.nonzero(heatmap == heatmap.max())
+    cy, cx = ys.mean(), xs.mean()
+    i = int(np.argmin((ys - cy) ** 2 + (xs - cx) ** 2))
+    x, y = (xs[i] + 0.5) * width / w - 0.5, (ys[i] + 0.5) * height / h - 0.5
+    return np.array([x, y, theta, width_px, width_px / 2], np.float64)

@@ -1,0 +1,117 @@
+"""GG-CNN / FSG-Net-style UNet heads and their presets.
+
+Three heads, each a UNet on the 2-channel input (depth, heatmap H_q), trained
+on its own with cross-entropy (METHOD.md section 2):
+
+- ``quality``: 2 classes (background / graspable point of the target);
+- ``angle``: 18 classes (10-degree bins);
+- ``width``: 16 classes (background + 15 bins).
+
+Presets fix the channel widths of each head and the grid's long side:
+
+- ``paper``: quality [4, 8, 16, 32] (the paper's), angle [32 .. 512] and width
+  [16 .. 256] (FSG-Net's), long side 640 (half of a GraspNet frame; FSG-Net
+  trains on 721x721 full-resolution crops, far beyond a CPU);
+- ``cpu``: quality [4, 8, 16, 32], angle and width [8, 16, 32, 64], long side
+  160, small enough to train the demo on 2 CPU cores in minutes; its quality
+  loss weighs the graspable class 4x (an assumption for short training, see
+  docs/grasp.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from sgcli.errors import ConfigError
+
+HEADS = ("quality", "angle", "width")
+
+
+@dataclass(frozen=True)
+class HeadsPreset:
+    name: str
+    quality: tuple[int, ...]
+    angle: tuple[int, ...]
+    width: tuple[int, ...]
+    long_side: int
+    lr: float
+    batch_size: int
+    quality_foreground_weight: float = 1.0  # CE weight of the graspable class (paper: plain CE)
+
+    def widths(self, head: str) -> tuple[int, ...]:
+        return getattr(self, head)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+PRESETS = {
+    "paper": HeadsPreset("paper", (4, 8, 16, 32), (32, 64, 128, 256, 512), (16, 32, 64, 128, 256), 640, 1e-4, 4),
+    # Few epochs on a CPU: weighting the rare graspable pixels (under 1 % of a frame) makes the
+    # quality head leave the all-background solution sooner. The paper preset keeps plain CE.
+    "cpu": HeadsPreset("cpu", (4, 8, 16, 32), (8, 16, 32, 64), (8, 16, 32, 64), 160, 3e-3, 8, 4.0),
+}
+
+
+def get_preset(name: str) -> HeadsPreset:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown --preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+class _DoubleConv(nn.Sequential):
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__(
+            nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+        )
+
+
+class UNet(nn.Module):
+    """A UNet with configurable channel widths.
+
+    Args:
+        in_channels: input channels (2: depth, heatmap).
+        out_channels: classes of the head.
+        widths: channels at each level, shallow to deep; the input's sides must
+            be multiples of ``2 ** (len(widths) - 1)``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, widths: tuple[int, ...]) -> None:
+        super().__init__()
+        self.down = nn.ModuleList()
+        prev = in_channels
+        for w in widths:
+            self.down.append(_DoubleConv(prev, w))
+            prev = w
+        self.up = nn.ModuleList()
+        self.merge = nn.ModuleList()
+        for w in reversed(widths[:-1]):
+            self.up.append(nn.ConvTranspose2d(prev, w, 2, stride=2))
+            self.merge.append(_DoubleConv(2 * w, w))
+            prev = w
+        self.out = nn.Conv2d(prev, out_channels, 1)
+        self.pool = nn.MaxPool2d(2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, classes, H, W) logits."""
+        skips = []
+        for i, block in enumerate(self.down):
+            x = block(x)
+            if i < len(self.down) - 1:
+                skips.append(x)
+                x = self.pool(x)
+        for up, merge, skip in zip(self.up, self.merge, reversed(skips)):
+            x = merge(torch.cat([up(x), skip], dim=1))
+        return self.out(x)
+
+
+def build_head(head: str, preset: HeadsPreset, n_classes: int) -> UNet:
+    return UNet(2, n_classes, preset.widths(head))

@@ -1,0 +1,337 @@
+"""Training the three heads (``sgcli train-heads``).
+
+Training data: the episodes of the train split written by ``score``. Each
+gives a query frame, its target class and the candidate the classifier chose;
+the sample is the query's depth with that candidate's cached heatmap H_q
+(``--heatmap candidate``, the paper's: SAM never runs here) or the soft
+ground-truth class mask (``--heatmap gt``, an ablation the paper lacks), and
+the targets are the ground-truth grasps of every instance of the class.
+
+Each head is trained on its own (cross-entropy, class weights for angle and
+width, Adam with weight decay 1e-5), with horizontal and vertical flips and
+random translations (a crop of 90 % of the frame placed at a random offset);
+the grasp rectangles are transformed with the images, so the targets stay
+exact. A checkpoint is written after every epoch and training resumes from it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from sgcli import __version__
+from sgcli.datasets.base import Dataset
+from sgcli.errors import ConfigError, DataError, SgcliError
+from sgcli.grasp.bins import Bins
+from sgcli.grasp.heads import HEADS, HeadsPreset, build_head, get_preset
+from sgcli.grasp.rectangles import wrap_angle
+from sgcli.grasp.targets import WorkGrid, grasp_targets, grasp_widths, head_inputs
+from sgcli.segment.base import soft_heatmap
+from sgcli.store.candidates import CandidateStore
+
+SCHEMA = "sgcli.heads/1"
+HEATMAP_SOURCES = ("candidate", "gt")
+#: progress(head, epoch, step, steps_per_epoch, loss)
+TrainProgress = Callable[[str, int, int, int, float], None]
+
+
+@dataclass
+class Sample:
+    """One training sample: a query frame, its class and the heatmap's source."""
+
+    key: str
+    class_id: int
+    candidate_row: int  # -1: use the ground-truth mask
+
+
+class HeadsData(torch.utils.data.Dataset):
+    """Inputs and targets of the samples, built on the fly (nothing held for the whole split)."""
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        samples: list[Sample],
+        candidates: CandidateStore | None,
+        bins: Bins,
+        long_side: int,
+        augment: bool,
+        seed: int,
+    ) -> None:
+        self.dataset = dataset
+        self.samples = samples
+        self.candidates = candidates
+        self.bins = bins
+        self.long_side = long_side
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+        self._frames: dict[str, object] = {}
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def _frame(self, key: str):
+        if key not in self._frames:
+            if len(self._frames) > 64:
+                self._frames.clear()
+            self._frames[key] = self.dataset.load(key)
+        return self._frames[key]
+
+    def heatmap(self, sample: Sample, frame) -> np.ndarray:
+        if sample.candidate_row < 0 or self.candidates is None:
+            return soft_heatmap(frame.class_mask(sample.class_id))
+        rows = self.candidates.rows_of(sample.key)
+        if not rows.start <= sample.candidate_row < rows.stop:
+            raise DataError(f"candidate row {sample.candidate_row} is not a candidate of {sample.key}")
+        return self.candidates.table.read("heatmaps", slice(sample.candidate_row, sample.candidate_row + 1))[0]
+
+    def __getitem__(self, i: int):
+        sample = self.samples[i]
+        frame = self._frame(sample.key)
+        depth = frame.depth if frame.depth is not None else np.full(frame.rgb.shape[:2], np.nan, np.float32)
+        heat = self.heatmap(sample, frame)
+        instance_ids = [j for j, c in frame.instance_classes.items() if c == sample.class_id]
+        keep = np.isin(frame.grasps.instance_ids, instance_ids)
+        rects = frame.grasps.rects[keep].astype(np.float64)
+        scores = frame.grasps.scores[keep]
+        fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
+        widths = grasp_widths(rects, depth, fx, self.bins)  # before any transform: metric widths stay
+        heat = cv2_resize_like(heat, depth.shape)
+        if self.augment:
+            rng = np.random.default_rng([self.seed, self.epoch, i])
+            depth, heat, rects = augment(depth, heat, rects, rng)
+        grid = WorkGrid.for_frame(*depth.shape, self.long_side)
+        inputs = head_inputs(depth, heat, grid)
+        quality, angle, width = grasp_targets(rects, scores, widths, grid, self.bins)
+        return torch.from_numpy(inputs), torch.from_numpy(quality), torch.from_numpy(angle), torch.from_numpy(width)
+
+
+def cv2_resize_like(heat: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A heatmap at the frame's size (it is stored with long side 256)."""
+    return cv2.resize(heat, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def augment(depth: np.ndarray, heat: np.ndarray, rects: np.ndarray, rng: np.random.Generator):
+    """Flips and a random translation of frame-sized arrays, with the rectangles moved alike."""
+    h, w = depth.shape
+    rects = rects.copy()
+    if rng.random() < 0.5:  # horizontal flip: x -> w-1-x, theta -> -theta
+        depth, heat = depth[:, ::-1], heat[:, ::-1]
+        rects[:, 0] = w - 1 - rects[:, 0]
+        rects[:, 2] = wrap_angle(-rects[:, 2])
+    if rng.random() < 0.5:  # vertical flip
+        depth, heat = depth[::-1], heat[::-1]
+        rects[:, 1] = h - 1 - rects[:, 1]
+        rects[:, 2] = wrap_angle(-rects[:, 2])
+    ch, cw = int(h * 0.9), int(w * 0.9)
+    y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+    ty, tx = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+    moved_depth = np.full_like(depth, np.nan)
+    moved_heat = np.zeros_like(heat)
+    moved_depth[ty : ty + ch, tx : tx + cw] = depth[y0 : y0 + ch, x0 : x0 + cw]
+    moved_heat[ty : ty + ch, tx : tx + cw] = heat[y0 : y0 + ch, x0 : x0 + cw]
+    rects[:, 0] += tx - x0
+    rects[:, 1] += ty - y0
+    inside = (rects[:, 0] >= tx) & (rects[:, 0] < tx + cw) & (rects[:, 1] >= ty) & (rects[:, 1] < ty + ch)
+    return np.ascontiguousarray(moved_depth), np.ascontiguousarray(moved_heat), rects[inside]
+
+
+@dataclass
+class HeadsCheckpoint:
+    """What ``heads.pt`` holds."""
+
+    preset: HeadsPreset
+    bins: Bins
+    dataset: str
+    heatmap: str
+    state: dict[str, dict] = field(default_factory=dict)  # head -> state dict
+    optimizer: dict[str, dict] = field(default_factory=dict)
+    epochs: dict[str, int] = field(default_factory=dict)
+    losses: dict[str, list[float]] = field(default_factory=dict)  # mean loss per epoch
+
+    def n_classes(self, head: str) -> int:
+        return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
+
+    def model(self, head: str) -> nn.Module:
+        net = build_head(head, self.preset, self.n_classes(head))
+        if head in self.state:
+            net.load_state_dict(self.state[head])
+        return net
+
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(
+            {
+                "schema": SCHEMA,
+                "version": __version__,
+                "preset": self.preset.to_json(),
+                "bins": self.bins.to_json(),
+                "dataset": self.dataset,
+                "heatmap": self.heatmap,
+                "state": self.state,
+                "optimizer": self.optimizer,
+                "epochs": self.epochs,
+                "losses": self.losses,
+            },
+            tmp,
+        )
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path) -> HeadsCheckpoint:
+        path = Path(path)
+        if not path.is_file():
+            raise SgcliError(f"{path}: heads checkpoint not found; train one with `sgcli train-heads` or pass --heads")
+        try:
+            data = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises many types for foreign files
+            raise SgcliError(f"{path}: not a readable heads checkpoint ({str(exc).splitlines()[0][:120]})") from None
+        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+            raise SgcliError(f"{path}: not an sgcli heads checkpoint (no {SCHEMA} schema); train one with `sgcli train-heads`")
+        preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+        return cls(
+            preset,
+            Bins(**data["bins"]),
+            data["dataset"],
+            data["heatmap"],
+            data["state"],
+            data.get("optimizer", {}),
+            data.get("epochs", {}),
+            data.get("losses", {}),
+        )
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda: no CUDA device is available here; use --device cpu")
+    if name not in ("cpu", "cuda"):
+        raise ConfigError(f"unknown --device {name!r}; choose cpu or cuda")
+    return torch.device(name)
+
+
+def train_heads(
+    dataset: Dataset,
+    samples: list[Sample],
+    candidates: CandidateStore | None,
+    out: Path,
+    preset_name: str,
+    epochs: int,
+    heads: tuple[str, ...] = HEADS,
+    heatmap: str = "candidate",
+    device: str = "cpu",
+    seed: int = 0,
+    batch_size: int | None = None,
+    lr: float | None = None,
+    progress: TrainProgress | None = None,
+) -> HeadsCheckpoint:
+    """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch."""
+    preset = get_preset(preset_name)
+    bins = Bins.for_dataset(dataset.name)
+    unknown = set(heads) - set(HEADS)
+    if unknown:
+        raise ConfigError(f"unknown head(s) {sorted(unknown)}; choose from {', '.join(HEADS)}")
+    if heatmap not in HEATMAP_SOURCES:
+        raise ConfigError(f"unknown --heatmap {heatmap!r}; choose {' or '.join(HEATMAP_SOURCES)}")
+    if not samples:
+        raise ConfigError("no training sample: the episodes file is empty")
+    if Path(out).exists():
+        checkpoint = HeadsCheckpoint.load(out)
+        if checkpoint.preset != preset or checkpoint.bins != bins:
+            raise SgcliError(
+                f"{out}: a checkpoint of preset {checkpoint.preset.name!r} with {checkpoint.bins.width_unit} width bins; "
+                f"training {preset.name!r} would mix them: pass another --out or the same --preset"
+            )
+        if checkpoint.dataset != dataset.name or checkpoint.heatmap != heatmap:
+            raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
+    else:
+        checkpoint = HeadsCheckpoint(preset, bins, dataset.name, heatmap)
+    torch_device = resolve_device(device)
+    data = HeadsData(dataset, samples, candidates if heatmap == "candidate" else None, bins, preset.long_side, True, seed)
+    weights = {
+        "quality": None
+        if preset.quality_foreground_weight == 1.0
+        else torch.tensor([1.0, preset.quality_foreground_weight]),
+        "angle": torch.from_numpy(bins.angle_weights()),
+        "width": torch.from_numpy(bins.width_weights()),
+    }
+    for head in heads:
+        torch.manual_seed(seed)
+        net = checkpoint.model(head).to(torch_device)
+        optim = torch.optim.Adam(net.parameters(), lr=lr or preset.lr, weight_decay=1e-5)
+        if head in checkpoint.optimizer:
+            optim.load_state_dict(checkpoint.optimizer[head])
+        w = weights[head]
+        loss_fn = nn.CrossEntropyLoss(weight=None if w is None else w.to(torch_device))
+        target_index = {"quality": 1, "angle": 2, "width": 3}[head]
+        generator = torch.Generator().manual_seed(seed)
+        start_epoch = checkpoint.epochs.get(head, 0)
+        for epoch in range(start_epoch, epochs):
+            data.epoch = epoch
+            generator.manual_seed(seed * 1000 + epoch)
+            loader = torch.utils.data.DataLoader(
+                data, batch_size=batch_size or preset.batch_size, shuffle=True, generator=generator
+            )
+            net.train()
+            total, count = 0.0, 0
+            for step, batch in enumerate(loader):
+                inputs, target = batch[0].to(torch_device), batch[target_index].to(torch_device)
+                optim.zero_grad()
+                loss = loss_fn(net(inputs), target)
+                loss.backward()
+                optim.step()
+                total += float(loss.detach()) * len(inputs)
+                count += len(inputs)
+                if progress is not None:
+                    progress(head, epoch, step + 1, len(loader), float(loss.detach()))
+            checkpoint.state[head] = {k: v.detach().cpu() for k, v in net.state_dict().items()}
+            checkpoint.optimizer[head] = optim.state_dict()
+            checkpoint.epochs[head] = epoch + 1
+            checkpoint.losses.setdefault(head, []).append(total / max(count, 1))
+            checkpoint.save(out)
+    return checkpoint
+
+
+def predict_maps(checkpoint: HeadsCheckpoint, inputs: np.ndarray, device: str = "cpu", models=None) -> dict[str, np.ndarray]:
+    """Logits of every head for one (2, Hp, Wp) input: head -> (C, Hp, Wp) float32."""
+    torch_device = resolve_device(device)
+    models = models or {h: checkpoint.model(h).to(torch_device).eval() for h in HEADS}
+    with torch.inference_mode():
+        x = torch.from_numpy(inputs)[None].to(torch_device)
+        return {h: m(x)[0].float().cpu().numpy() for h, m in models.items()}
+
+
+
+def samples_from_episodes(episodes, heatmap: str, index) -> list[Sample]:
+    """Training samples of an episodes file; refuses a split whose target classes have no grasps.
+
+    Args:
+        episodes: ``EpisodeResults`` of the train split.
+        heatmap: ``candidate`` (the chosen candidate's cached heatmap) or ``gt``.
+        index: the split's ``InstanceIndex`` (grasp counts per instance).
+    """
+    grasps = {}
+    for f, c, g in zip(index.frame_row, index.class_id, index.n_grasps):
+        key = (index.keys[f], int(c))
+        grasps[key] = grasps.get(key, 0) + int(g)
+    samples = []
+    for e, row in zip(episodes.episodes, episodes.chosen_row):
+        if heatmap == "candidate" and row < 0:
+            continue  # the classifier had nothing to choose: no heatmap to learn from
+        samples.append(Sample(e.query, e.class_id, int(row) if heatmap == "candidate" else -1))
+    if not samples:
+        raise DataError("no training sample: no episode of the split has a chosen candidate")
+    if sum(grasps.get((s.key, s.class_id), 0) for s in samples) == 0:
+        raise DataError(
+            "the training split has no grasps on its target objects (GraspNet rect labels missing?); "
+            "download them or train on another split"
+        )
+    return samples

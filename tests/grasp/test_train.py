@@ -1,0 +1,100 @@
+"""Training the heads on synthetic data: losses fall, and the heads beat a fixed baseline."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from sgcli.datasets.graspnet import GraspNetDataset
+from sgcli.datasets.index import build_index
+from sgcli.errors import SgcliError
+from sgcli.fewshot.handcrafted import HandcraftedEmbedder
+from sgcli.fewshot.score import ScorePaths, run_score
+from sgcli.grasp.decode import decode_grasp, peak_baseline
+from sgcli.grasp.targets import WorkGrid, head_inputs
+from sgcli.grasp.train import HeadsCheckpoint, predict_maps, samples_from_episodes, train_heads
+from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
+from sgcli.segment.candidate_filter import FilterConfig
+from sgcli.segment.classic import ClassicSegmentator
+from sgcli.segment.propose import run_propose
+from sgcli.store.candidates import CandidateStore
+from sgcli.store.episodes import read_episodes
+
+
+@pytest.fixture(scope="module")
+def trained(synth_root, tmp_path_factory):
+    torch.set_num_threads(2)
+    cache = tmp_path_factory.mktemp("cache")
+    dataset = GraspNetDataset(synth_root)
+    run_propose(dataset, dataset.frame_refs(), ClassicSegmentator(), FilterConfig(), cache)
+    train = run_score(dataset, "train", None, 1, 60, 0, cache, "classic", HandcraftedEmbedder())
+    test = run_score(dataset, "seen", None, 1, 40, 1, cache, "classic", HandcraftedEmbedder())
+    samples = samples_from_episodes(
+        read_episodes(train.episodes_path), "candidate", build_index(dataset, dataset.frame_refs("train"), cache)
+    )
+    paths = ScorePaths.of(cache, dataset, "classic", "handcrafted")
+    out = cache / "heads.pt"
+    with CandidateStore(paths.candidates) as candidates:
+        checkpoint = train_heads(dataset, samples, candidates, out, "cpu", 10, seed=0)
+    return dataset, cache, paths, out, checkpoint, test.episodes_path, samples
+
+
+def test_every_loss_falls(trained):
+    checkpoint = trained[4]
+    for head in ("quality", "angle", "width"):
+        losses = checkpoint.losses[head]
+        assert len(losses) == 10
+        assert losses[-1] < 0.7 * losses[0], (head, losses)
+
+
+def test_heads_beat_the_peak_baseline(trained):
+    dataset, cache, paths, out, checkpoint, test_episodes, samples = trained
+    checkpoint = HeadsCheckpoint.load(out)
+    # The baseline's angle and width: medians of the training grasps.
+    rects = np.concatenate([dataset.load(s.key).grasps.rects for s in samples[:20]])
+    theta, width = float(np.median(rects[:, 2])), float(np.median(rects[:, 3]))
+    results = read_episodes(test_episodes)
+    heads_acc, base_acc = GraspAccumulator(), GraspAccumulator()
+    rng = np.random.default_rng(0)
+    with CandidateStore(paths.candidates) as store:
+        for e, row in zip(results.episodes, results.chosen_row):
+            frame = dataset.load(e.query)
+            ids = [i for i, c in frame.instance_classes.items() if c == e.class_id]
+            gt = frame.grasps.rects[np.isin(frame.grasps.instance_ids, ids)]
+            heat = store.table.read("heatmaps", slice(int(row), int(row) + 1))[0]
+            grid = WorkGrid.for_frame(frame.height, frame.width, checkpoint.preset.long_side)
+            maps = predict_maps(checkpoint, head_inputs(frame.depth, heat, grid))
+            rect = decode_grasp(maps["quality"], maps["angle"], maps["width"], grid, checkpoint.bins, frame.depth,
+                                float(frame.intrinsics[0, 0]), rng).rect  # fmt: skip
+            heads_acc.add(*grasp_hits(rect, gt))
+            base_acc.add(*grasp_hits(peak_baseline(heat, frame.height, frame.width, theta, width), gt))
+    print(f"A_semGR heads {heads_acc.a_sem_gr():.2f} vs peak baseline {base_acc.a_sem_gr():.2f}; "
+          f"A_sem {heads_acc.a_sem():.2f} vs {base_acc.a_sem():.2f}")  # fmt: skip
+    assert heads_acc.a_sem_gr() > base_acc.a_sem_gr()
+
+
+def test_resume_and_refusals(trained, tmp_path):
+    dataset, cache, paths, out, checkpoint, _, samples = trained
+    copy = tmp_path / "heads.pt"
+    shutil.copy(out, copy)
+    with CandidateStore(paths.candidates) as candidates:
+        resumed = train_heads(dataset, samples, candidates, copy, "cpu", 11, heads=("quality",), seed=0)
+        assert resumed.epochs["quality"] == 11 and resumed.epochs["angle"] == 10
+        assert resumed.losses["quality"][:10] == checkpoint.losses["quality"]
+        with pytest.raises(SgcliError, match="preset 'cpu'"):
+            train_heads(dataset, samples, candidates, copy, "paper", 1)
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(SgcliError, match="junk.pt: not a readable heads checkpoint"):
+        HeadsCheckpoint.load(tmp_path / "junk.pt")
+
+
+def test_no_grasps_is_refused(trained):
+    dataset, cache, *_ = trained
+    results = read_episodes(trained[5])
+    index = build_index(dataset, dataset.frame_refs("seen"), cache)
+    index.n_grasps[:] = 0
+    with pytest.raises(SgcliError, match="no grasps"):
+        samples_from_episodes(results, "candidate", index)

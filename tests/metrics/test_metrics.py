@@ -1,0 +1,76 @@
+"""Metrics against hand-computed cases, and COCO against pycocotools run directly."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from sgcli.metrics.coco import CocoCollector, coco_metrics
+from sgcli.metrics.grasping import grasp_hits
+from sgcli.metrics.segmentation import IoUAccumulator, mask_iou
+from sgcli.segment import rle as rle_utils
+
+
+def box(h, w, y0, y1, x0, x1):
+    m = np.zeros((h, w), bool)
+    m[y0:y1, x0:x1] = True
+    return m
+
+
+def test_miou_accumulates_per_class_not_per_episode():
+    acc = IoUAccumulator()
+    # Class 1, episode a: a big object predicted exactly (I=100, U=100).
+    acc.add(1, box(20, 20, 0, 10, 0, 10), box(20, 20, 0, 10, 0, 10))
+    # Class 1, episode b: a tiny object missed (I=0, U=1).
+    acc.add(1, np.zeros((20, 20), bool), box(20, 20, 15, 16, 15, 16))
+    # Class 2: half of a 2x10 object (I=10, U=20).
+    acc.add(2, box(20, 20, 0, 1, 0, 10), box(20, 20, 0, 2, 0, 10))
+    per_class = acc.class_iou()
+    assert per_class[1] == pytest.approx(100 / 101) and per_class[2] == pytest.approx(0.5)
+    assert acc.miou() == pytest.approx((100 / 101 + 0.5) / 2)
+    per_episode_mean = np.mean([1.0, 0.0, 0.5])
+    assert abs(acc.miou() - per_episode_mean) > 0.2  # the accumulated one is what is reported
+    # FB-IoU: accumulated foreground and background over all episodes.
+    fg = (100 + 0 + 10) / (100 + 1 + 20)
+    bg = (300 + 399 + 380) / (300 + 400 + 390)
+    assert acc.fb_iou() == pytest.approx((fg + bg) / 2)
+    assert mask_iou(np.zeros((2, 2), bool), np.zeros((2, 2), bool)) == 1.0
+
+
+def test_grasp_hits_hand_cases():
+    gt = np.array([[100.0, 100.0, 0.0, 40.0, 20.0]])
+    assert grasp_hits(np.array([105.0, 100.0, math.radians(20), 40.0, 20.0]), gt) == (True, True)
+    # Centre inside but 40 degrees off: A_sem only.
+    assert grasp_hits(np.array([100.0, 100.0, math.radians(40), 40.0, 20.0]), gt) == (True, False)
+    # Same angle, shifted out of the rectangle: neither.
+    assert grasp_hits(np.array([100.0, 140.0, 0.0, 40.0, 20.0]), gt) == (False, False)
+    # +89 vs -89 degrees is 2 degrees apart.
+    gt_vertical = np.array([[50.0, 50.0, math.radians(89), 40.0, 20.0]])
+    assert grasp_hits(np.array([50.0, 50.0, math.radians(-89), 40.0, 20.0]), gt_vertical) == (True, True)
+    assert grasp_hits(None, gt) == (False, False)
+    assert grasp_hits(gt[0], np.zeros((0, 5))) == (False, False)
+
+
+def test_coco_matches_pycocotools_on_the_same_files(tmp_path):
+    rng = np.random.default_rng(0)
+    collector = CocoCollector({3: "mug", 4: "ball"})
+    for i in range(12):
+        gt_masks = [box(60, 80, 10 + i, 30 + i, 5, 25), box(60, 80, 35, 55, 40 + i, 70)]
+        shift = int(rng.integers(0, 12))
+        pred = box(60, 80, 10 + i + shift, 30 + i + shift, 5, 25) if i % 4 else None
+        collector.add(f"frame{i}", 3 if i % 2 else 4, gt_masks, None if pred is None else rle_utils.encode(pred)[0], float(rng.random()))
+    gt_path, dt_path = collector.write(tmp_path)
+    ours = coco_metrics(gt_path, dt_path)
+    gt = COCO(str(gt_path))
+    dt = gt.loadRes(json.loads(dt_path.read_text()))
+    direct = COCOeval(gt, dt, iouType="segm")
+    direct.evaluate()
+    direct.accumulate()
+    direct.summarize()
+    assert ours == {"AP": direct.stats[0], "AP50": direct.stats[1], "AR1": direct.stats[6]}
+    assert 0 < ours["AP50"] <= 1
