@@ -44,9 +44,10 @@ class _RateColumn(ProgressColumn):
 
 @contextmanager
 def progress_bar(description: str) -> Iterator:
-    """A callback ``(done, total)`` that drives a bar with rate and ETA (silent with --quiet)."""
+    """A callback ``(done, total[, note])`` that drives a bar with rate and ETA (silent with --quiet);
+    ``note`` replaces the text after the description (e.g. the current loss)."""
     if state.quiet:
-        yield lambda done, total: None
+        yield lambda done, total, note=None: None
         return
     columns = (
         TextColumn("{task.description}"),
@@ -61,8 +62,11 @@ def progress_bar(description: str) -> Iterator:
     with Progress(*columns, console=err_console, transient=False) as bar:
         task = bar.add_task(description, total=None)
 
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+        def update(done: int, total: int, note: str | None = None) -> None:
+            if note is None:
+                bar.update(task, completed=done, total=total)
+            else:
+                bar.update(task, completed=done, total=total, description=f"{description} {note}")
 
         yield update
 

@@ -54,10 +54,13 @@ def train_heads_command(
     out = out or heads_path(paths, preset, heatmap)
     chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
     with progress_bar("train") as bar, open_candidates(paths.candidates) as candidates:
-        def progress(head, epoch, step, steps, loss):
-            bar((epoch - start_epochs.get(head, 0)) * steps + step, (epochs - start_epochs.get(head, 0)) * steps)
+        # One bar over every head and epoch (a resumed run starts part-way along it).
+        head_index = {h: i for i, h in enumerate(chosen)}
 
-        start_epochs: dict[str, int] = {}
+        def progress(head, epoch, step, steps, loss):
+            done = (head_index[head] * epochs + epoch) * steps + step
+            bar(done, len(chosen) * epochs * steps, f"{head} epoch {epoch + 1}/{epochs} loss {loss:.4f}")
+
         checkpoint = train_heads(
             reader, samples, candidates, out, preset, epochs, chosen, heatmap, device, seed, batch_size, lr, progress
         )

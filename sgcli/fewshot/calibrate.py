@@ -48,8 +48,6 @@ def negative_episodes(episodes: list[Episode], index: InstanceIndex, seed: int) 
         pool = pools[e.class_id]
         if pool:
             negatives.append(Episode(pool[int(rng.integers(len(pool)))], e.class_id, e.supports))
-    if not negatives:
-        raise ConfigError("every frame of the split shows the classes: no negative episode to calibrate on")
     return negatives
 
 
@@ -66,6 +64,8 @@ def best_similarity(episodes: list[Episode], embeddings: EmbeddingStore) -> np.n
 
 def calibrate(positive_scores: np.ndarray, negative_scores: np.ndarray) -> Calibration:
     """The threshold with the best F1 of the present/absent decision."""
+    if len(negative_scores) == 0:
+        raise ConfigError("every frame of the split shows the classes: no negative episode to calibrate on")
     scores = np.concatenate([positive_scores, negative_scores])
     labels = np.concatenate([np.ones(len(positive_scores), bool), np.zeros(len(negative_scores), bool)])
     finite = np.isfinite(scores)

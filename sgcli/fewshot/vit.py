@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, SgcliError
 from sgcli.fewshot.base import Embedder, l2_normalise
 
@@ -381,25 +382,6 @@ def vit_from_state(
     return model.eval(), arch
 
 
-def resolve_device(name: str) -> torch.device:
-    """A torch device, refusing CUDA / MPS where torch cannot use them."""
-    try:
-        device = torch.device(name)
-    except (RuntimeError, TypeError) as exc:
-        raise ConfigError(f"--device {name!r} is not a torch device ({_first_line(exc)})") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(
-            f"--device {name}: this torch build sees no CUDA GPU; use --device cpu or install a "
-            "CUDA build of torch"
-        )
-    if device.type == "cuda" and device.index is not None:
-        if device.index >= torch.cuda.device_count():
-            raise ConfigError(
-                f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) present"
-            )
-    if device.type == "mps" and not torch.backends.mps.is_available():
-        raise ConfigError(f"--device {name}: MPS is not available; use --device cpu")
-    return device
 
 
 # ---- embedders ----------------------------------------------------------------------------------

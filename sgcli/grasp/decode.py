@@ -17,6 +17,7 @@ import numpy as np
 
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.geometry import mm_to_pixels
+from sgcli.grasp.rectangles import wrap_angle
 from sgcli.grasp.targets import WorkGrid, centre_depth
 
 PEAK_FRACTION = 0.95
@@ -90,3 +91,33 @@ def peak_baseline(heatmap: np.ndarray, height: int, width: int, theta: float, wi
     i = int(np.argmin((ys - cy) ** 2 + (xs - cx) ** 2))
     x, y = (xs[i] + 0.5) * width / w - 0.5, (ys[i] + 0.5) * height / h - 0.5
     return np.array([x, y, theta, width_px, width_px / 2], np.float64)
+
+
+def mask_axis_grasp(mask: np.ndarray, margin: float = 0.15) -> np.ndarray:
+    """A geometric grasp from a mask alone, for use without trained heads.
+
+    The centre is the mask pixel nearest its centroid; the jaws close along
+    the mask's minor principal axis (across its short side); the opening is the
+    mask's extent along that axis through the centre plus ``margin``; h = w / 2.
+
+    Args:
+        mask: (H, W) bool, not empty.
+
+    Returns:
+        (5,) rectangle in pixels.
+    """
+    ys, xs = np.nonzero(mask)
+    cx, cy = xs.mean(), ys.mean()
+    i = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
+    x0, y0 = float(xs[i]), float(ys[i])
+    coords = np.stack([xs - cx, ys - cy])
+    eigvals, eigvecs = np.linalg.eigh(np.cov(coords) if len(xs) > 1 else np.eye(2))
+    minor = eigvecs[:, 0]  # (dx, dy) in image coordinates, smallest variance
+    theta = float(wrap_angle(np.arctan2(-minor[1], minor[0])))
+    # Extent along the minor axis, within a band around the centre line.
+    along = (xs - x0) * minor[0] + (ys - y0) * minor[1]
+    across = -(xs - x0) * minor[1] + (ys - y0) * minor[0]
+    band = np.abs(across) <= 1.5
+    extent = along[band].max() - along[band].min() + 1 if band.any() else 2 * np.sqrt(eigvals[0]) * 2
+    width = float(extent * (1 + margin))
+    return np.array([x0, y0, theta, width, width / 2], np.float64)

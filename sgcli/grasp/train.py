@@ -28,6 +28,7 @@ from torch import nn
 
 from sgcli import __version__
 from sgcli.datasets.base import Dataset
+from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.heads import HEADS, HeadsPreset, build_head, get_preset
@@ -210,12 +211,6 @@ class HeadsCheckpoint:
         )
 
 
-def resolve_device(name: str) -> torch.device:
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda: no CUDA device is available here; use --device cpu")
-    if name not in ("cpu", "cuda"):
-        raise ConfigError(f"unknown --device {name!r}; choose cpu or cuda")
-    return torch.device(name)
 
 
 def train_heads(

@@ -27,12 +27,13 @@ import numpy as np
 
 from sgcli.datasets.base import Dataset
 from sgcli.datasets.index import build_index
+from sgcli.device import resolve_device
 from sgcli.fewshot.calibrate import best_similarity, negative_episodes
 from sgcli.fewshot.score import ScorePaths, open_candidates
 from sgcli.grasp.decode import decode_grasp
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.targets import WorkGrid, head_inputs
-from sgcli.grasp.train import HeadsCheckpoint, predict_maps, resolve_device
+from sgcli.grasp.train import HeadsCheckpoint, predict_maps
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator
@@ -161,7 +162,9 @@ def evaluate_run(
         negative_scores = best_similarity(negatives, embeddings)
         tp = int((positive_scores >= threshold).sum())
         fp = int((negative_scores >= threshold).sum())
-        metrics.present_precision = tp / (tp + fp) if tp + fp else float("nan")
+        # Without a frame lacking the class there is no false alarm to count: precision unknown.
+        metrics.present_precision = tp / (tp + fp) if negatives and tp + fp else float("nan")
+        metrics.extra["negative_episodes"] = len(negatives)
         metrics.present_recall = tp / len(positive_scores) if len(positive_scores) else float("nan")
         metrics.extra["threshold"] = threshold
     metrics.seconds = time.perf_counter() - start

@@ -70,6 +70,7 @@ from segment_anything.utils.amg import (
 from torchvision.ops.boxes import batched_nms
 
 from sgcli.datasets.records import Frame
+from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError
 from sgcli.segment import rle as rle_utils
 from sgcli.segment.base import Proposals, Segmentator, heatmap_shape, quantise_heatmap
@@ -506,28 +507,6 @@ def load_sam(model: str, checkpoint: Path, device: str) -> Sam:
     return sam.to(torch_device).eval()
 
 
-def resolve_device(device: str) -> torch.device:
-    """``--device`` -> a torch device that exists here, else ConfigError."""
-    try:
-        torch_device = torch.device(device)
-    except (RuntimeError, TypeError, ValueError) as err:
-        raise ConfigError(f"unknown --device {device!r}; pass cpu, cuda or cuda:N") from err
-    if torch_device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ConfigError(
-                f"--device {device}, but torch {torch.__version__} finds no CUDA device; "
-                "pass --device cpu (or install a CUDA build of torch)"
-            )
-        if torch_device.index is not None and torch_device.index >= torch.cuda.device_count():
-            raise ConfigError(
-                f"--device {device}, but there are {torch.cuda.device_count()} CUDA devices; "
-                "pass --device cuda:0"
-            )
-    elif torch_device.type == "mps" and not torch.backends.mps.is_available():
-        raise ConfigError(f"--device {device}, but MPS is not available; pass --device cpu")
-    elif torch_device.type not in ("cpu", "cuda", "mps"):
-        raise ConfigError(f"unsupported --device {device!r}; pass cpu, cuda or cuda:N")
-    return torch_device
 
 
 def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
@@ -660,3 +639,20 @@ def _describe(value: object) -> str:
     if isinstance(value, (list, tuple, dict)):
         return f"a {type(value).__name__} of {len(value)} items"
     return f"a {type(value).__name__}"
+
+
+def segment_box(model: Sam, rgb: np.ndarray, box_xywh: tuple[float, float, float, float]) -> np.ndarray:
+    """SAM's mask for a box prompt (single-mask output), as (H, W) bool.
+
+    Args:
+        model: a loaded SAM (``load_sam``).
+        rgb: (H, W, 3) uint8 RGB.
+        box_xywh: the box as x, y, width, height in pixels.
+    """
+    from segment_anything import SamPredictor
+
+    x, y, w, h = box_xywh
+    predictor = SamPredictor(model)
+    predictor.set_image(rgb, image_format="RGB")
+    masks, _, _ = predictor.predict(box=np.array([x, y, x + w, y + h], np.float32), multimask_output=False)
+    return masks[0].astype(bool)

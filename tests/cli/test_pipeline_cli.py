@@ -24,7 +24,7 @@ def test_demo_pipeline(tmp_path):
     root, cache = tmp_path / "ds", tmp_path / "cache"
     common = ["--root", root, "--cache", cache]
     steps = [
-        ["synth", root, "--scenes", 4, "--frames", 2, "--size", "160x120", "--seed", 1],
+        ["synth", root, "--scenes", 6, "--frames", 2, "--classes", 12, "--size", "160x120", "--seed", 1],
         ["propose", "graspnet", *common],
         ["score", "graspnet", *common, "--split", "train", "-n", 16],
         ["score", "graspnet", *common, "--split", "10i", "--fold", 0, "--shots", 1, "-n", 12],
@@ -58,6 +58,18 @@ def test_demo_pipeline(tmp_path):
             acc.add_counts(r["class_id"], r)
         assert acc.miou() == run["miou"] and acc.fb_iou() == run["fb_iou"]
         assert 0 <= run["miou"] <= 1 and 0 <= run["fb_iou"] <= 1
+
+
+    # Multi-instance: "target present" precision and recall at a threshold.
+    args = ["score", "graspnet", *common, "--split", "seen", "-n", 12, "--multi-instance", "--threshold", 0.9]
+    assert invoke(*args).exit_code == 0
+    result = invoke("evaluate", "graspnet", *common, "--split", "seen", "--output", out)
+    assert result.exit_code == 0 and "present P" in result.output, result.output
+    (run,) = json.loads((out / "results-seen.json").read_text())["runs"]
+    assert run["extra"]["negative_episodes"] > 0
+    rows = [json.loads(line) for line in open(run["episodes_file"])]
+    assert run["present_recall"] == np.mean([r["similarity"] is not None and r["similarity"] >= 0.9 for r in rows])
+    assert 0 <= run["present_precision"] <= 1
 
 
 def test_evaluate_bad_input(tmp_path):

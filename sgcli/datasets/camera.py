@@ -1,0 +1,58 @@
+"""Reading camera intrinsics and depth images given on the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import scipy.io
+
+from sgcli.datasets.imageio import read_depth_mm
+from sgcli.errors import DataError
+
+
+def read_intrinsics(path: Path) -> np.ndarray:
+    """A 3x3 camera matrix from ``K.json``, a GraspNet ``meta.mat`` or ``camK.npy``.
+
+    JSON forms: ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, ``{"K": [[...]]}`` or
+    ``{"fx": ..., "fy": ..., "cx": ..., "cy": ...}``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: intrinsics file not found; pass --intrinsics K.json, meta.mat or camK.npy")
+    try:
+        if path.suffix == ".mat":
+            meta = scipy.io.loadmat(str(path))
+            if "intrinsic_matrix" not in meta:
+                raise DataError(f"{path}: no intrinsic_matrix in this .mat file; pass GraspNet's meta .mat")
+            K = np.asarray(meta["intrinsic_matrix"], np.float64)
+        elif path.suffix == ".npy":
+            K = np.asarray(np.load(path), np.float64)
+        else:
+            data = json.loads(path.read_text())
+            if isinstance(data, dict) and {"fx", "fy", "cx", "cy"} <= set(data):
+                K = np.array([[data["fx"], 0, data["cx"]], [0, data["fy"], data["cy"]], [0, 0, 1]], np.float64)
+            else:
+                K = np.asarray(data["K"] if isinstance(data, dict) and "K" in data else data, np.float64)
+    except DataError:
+        raise
+    except Exception as exc:  # json, scipy and numpy raise many types
+        raise DataError(f"{path}: not readable intrinsics ({str(exc).splitlines()[0][:100]})") from None
+    if K.shape != (3, 3):
+        raise DataError(f"{path}: intrinsics of shape {K.shape}, expected a 3x3 matrix")
+    return K
+
+
+def read_depth(path: Path, factor: float = 1000.0) -> np.ndarray:
+    """Depth in metres from a uint16 png (millimetres / ``factor``) or a float ``.npy`` in metres."""
+    path = Path(path)
+    if path.suffix == ".npy":
+        if not path.is_file():
+            raise DataError(f"{path}: depth file not found")
+        depth = np.load(path).astype(np.float32)
+        if depth.ndim != 2:
+            raise DataError(f"{path}: depth of shape {depth.shape}, expected HxW metres")
+        depth[~(depth > 0)] = np.nan
+        return depth
+    return read_depth_mm(path, factor)

@@ -1,0 +1,117 @@
+"""Reusable support sets: a folder of pictures of one target, each with its mask.
+
+``sgcli support add NAME IMAGE (--mask M.png | --box x,y,w,h)`` builds
+``<dir>/<NAME>/`` (``--dir``, else ``SGCLI_SUPPORTS``, else ``./supports``)::
+
+    support.json      {"name": ..., "pictures": [{"image": "000.png", "mask": "000.mask.png", "source": ...}]}
+    000.png           the picture (RGB)
+    000.mask.png      its mask (0 / 255)
+
+A box becomes a mask by SAM's box prompt when a SAM checkpoint is given, and
+is taken as the mask itself otherwise (good enough for a tight box on a
+plain background; say so in ``source``). ``--support NAME`` (or a folder
+path) loads the set; ``--support image.png:mask.png`` takes one pair directly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sgcli.datasets.imageio import read_rgb, write_png
+from sgcli.errors import ConfigError, DataError
+from sgcli.pipeline import Support
+
+
+def supports_dir(option: Path | None) -> Path:
+    return Path(option) if option is not None else Path(os.environ.get("SGCLI_SUPPORTS", "supports"))
+
+
+def parse_box(text: str) -> tuple[float, float, float, float]:
+    try:
+        x, y, w, h = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--box {text!r}: expected x,y,w,h in pixels, e.g. 120,80,60,40") from None
+    if w <= 0 or h <= 0:
+        raise ConfigError(f"--box {text!r}: width and height must be positive")
+    return x, y, w, h
+
+
+def read_mask(path: Path) -> np.ndarray:
+    """A mask image (any non-zero pixel, in any channel, is the target) -> (H, W) bool."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: mask file not found")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DataError(f"{path}: not a readable image; pass a png mask (non-zero = target)")
+    if image.ndim == 3:
+        image = image[..., :3].max(axis=2)  # colour masks: white or coloured target on black
+    return image > 0
+
+
+def add_support(
+    base: Path,
+    name: str,
+    image: Path,
+    mask: Path | None = None,
+    box: tuple[float, float, float, float] | None = None,
+    sam_checkpoint: Path | None = None,
+    sam_model: str = "vit_h",
+    device: str = "cpu",
+) -> Path:
+    """Add one picture to the support set ``name``; returns the set's folder."""
+    if (mask is None) == (box is None):
+        raise ConfigError("give exactly one of --mask M.png or --box x,y,w,h")
+    if not name or "/" in name or name.startswith("."):
+        raise ConfigError(f"support name {name!r}: use a plain folder name such as 'mug'")
+    rgb = read_rgb(image)
+    if mask is not None:
+        target = read_mask(mask)
+        source = f"mask {Path(mask).name}"
+    elif sam_checkpoint is not None:
+        from sgcli.segment.sam import load_sam, segment_box
+
+        target = segment_box(load_sam(sam_model, sam_checkpoint, device), rgb, box)
+        source = f"SAM {sam_model} box prompt {list(box)}"
+    else:
+        x, y, w, h = box
+        target = np.zeros(rgb.shape[:2], bool)
+        target[max(0, int(round(y))) : int(round(y + h)), max(0, int(round(x))) : int(round(x + w))] = True
+        source = f"box {list(box)} taken as the mask (no SAM checkpoint)"
+    Support(rgb, target, str(image))  # validates size and emptiness
+    folder = Path(base) / name
+    folder.mkdir(parents=True, exist_ok=True)
+    index_path = folder / "support.json"
+    index = json.loads(index_path.read_text()) if index_path.is_file() else {"name": name, "pictures": []}
+    n = len(index["pictures"])
+    write_png(folder / f"{n:03d}.png", rgb)
+    write_png(folder / f"{n:03d}.mask.png", target.astype(np.uint8) * 255)
+    index["pictures"].append({"image": f"{n:03d}.png", "mask": f"{n:03d}.mask.png", "source": source, "from": str(image)})
+    tmp = index_path.with_name("support.json.tmp")
+    tmp.write_text(json.dumps(index, indent=2))
+    os.replace(tmp, index_path)
+    return folder
+
+
+def load_supports(spec: str | Path, base: Path | None = None) -> list[Support]:
+    """Supports from ``image.png:mask.png``, a support folder, or a set name under ``base``."""
+    text = str(spec)
+    if ":" in text and not Path(text).exists():
+        image, mask = text.split(":", 1)
+        return [Support(read_rgb(Path(image)), read_mask(Path(mask)), image)]
+    folder = Path(text) if Path(text).is_dir() else supports_dir(base) / text
+    index_path = folder / "support.json"
+    if not index_path.is_file():
+        raise DataError(
+            f"{folder}: no support set here (no support.json); create it with `sgcli support add {Path(text).name} IMAGE --mask M.png`"
+        )
+    index = json.loads(index_path.read_text())
+    return [
+        Support(read_rgb(folder / p["image"]), read_mask(folder / p["mask"]), str(folder / p["image"]))
+        for p in index["pictures"]
+    ]
