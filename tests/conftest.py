@@ -23,6 +23,18 @@ def realdata() -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def one_thread():
+    """One intra-op torch thread for a module: its tensors are small, and a busy 2-core runner
+    starves a thread pool (seen: 42 s instead of 12 s)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def synth_root(tmp_path_factory) -> Path:
     """A small synthetic GraspNet-layout dataset shared by the tests (read-only)."""

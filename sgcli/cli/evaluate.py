@@ -11,7 +11,9 @@ from rich.table import Table
 from sgcli.cli._console import cache_dir, console, progress_bar
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
-from sgcli.metrics.evaluate import run_evaluate
+from sgcli.fewshot.score import ScorePaths
+from sgcli.metrics.evaluate import mean_over_folds, run_evaluate
+from sgcli.report import write_report
 
 
 def parse_ints(text: str, what: str) -> list[int]:
@@ -37,6 +39,7 @@ def evaluate(
     support_mode: Annotated[str | None, typer.Option(help="Support mode of the episodes (default: the split's).")] = None,
     iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons) or raster (GG-CNN's pixel counting).")] = "exact",
     output: Annotated[Path | None, typer.Option(help="Results folder (default: in the cache).")] = None,
+    report: Annotated[Path | None, typer.Option(help="Also write an HTML report here: metrics, per-class charts, pictures of sampled and worst episodes.")] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda (heads).")] = "cpu",
     root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
     camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
@@ -77,11 +80,14 @@ def evaluate(
     if len(folds) > 1:
         for k in shot_list:
             group = [r for r in runs if r.shots == k]
-            mean = lambda name: sum(getattr(r, name) for r in group) / len(group)  # noqa: E731
-            grasp = group[0].a_sem is not None
+            means = mean_over_folds(group)[str(k)]
             cells = ["mean", str(k), str(sum(r.episodes for r in group))]
-            cells += [_fmt(mean(m)) for m in ("miou", "fb_iou", "ap", "ap50", "ar1")]
-            cells += [_fmt(mean("a_sem")) if grasp else "-", _fmt(mean("a_sem_gr")) if grasp else "-"]
+            cells += [_fmt(means.get(m)) for m in ("miou", "fb_iou", "ap", "ap50", "ar1", "a_sem", "a_sem_gr")]
             table.add_row(*cells + [""] * (len(columns) - len(cells)), style="bold")
     console.print(table)
     console.print(f"results, Markdown table, per-episode files and COCO json in {out_dir}")
+    if report is not None:
+        paths = ScorePaths.of(cache_dir(cache), reader, segmentator, scorer)
+        with progress_bar("report") as progress:
+            page = write_report(reader, out_dir / f"results-{split}.json", paths, report, seed=seed, progress=progress)
+        console.print(f"report: {page}")

@@ -98,7 +98,8 @@ def support_add(
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
 ) -> None:
     """Add a picture (and its mask) to a reusable support set."""
-    from sgcli.support import add_support, parse_box, supports_dir as resolve
+    from sgcli.support import add_support, parse_box
+    from sgcli.support import supports_dir as resolve
 
     folder = add_support(
         resolve(supports_dir), name, image, mask, parse_box(box) if box else None, sam_checkpoint, sam_model, device

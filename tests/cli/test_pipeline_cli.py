@@ -4,6 +4,7 @@ train-heads -> evaluate, and every aggregate recomputed from the per-episode fil
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 from typer.testing import CliRunner
@@ -37,8 +38,13 @@ def test_demo_pipeline(tmp_path):
     heads = cache / "graspnet-kinect" / "classic+handcrafted" / "heads-cpu.pt"
     assert heads.is_file()
     out = tmp_path / "results"
-    result = invoke("evaluate", "graspnet", *common, "--split", "10i", "--fold", 0, "--shots", "1,5", "--heads", heads, "--output", out)
+    report = tmp_path / "report"
+    args = ["--split", "10i", "--fold", 0, "--shots", "1,5", "--heads", heads, "--output", out, "--report", report]
+    result = invoke("evaluate", "graspnet", *common, *args)
     assert result.exit_code == 0, result.output
+    page = (report / "index.html").read_text()
+    images = re.findall(r"src='([^']+\.png)'", page)
+    assert images and all((report / src).is_file() for src in images)
     for word in ("mIoU", "FB-IoU", "A_sem", "A_semGR"):
         assert word in result.output
     summary = json.loads((out / "results-10i.json").read_text())

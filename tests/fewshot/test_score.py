@@ -95,7 +95,7 @@ def test_top5_and_episode_file(proposed):
     summary = run_score(dataset, "seen", None, 1, 20, 3, cache, "classic", HandcraftedEmbedder())
     results = read_episodes(summary.episodes_path)
     assert results.attrs["shots"] == 1 and results.attrs["split"] == "seen"
-    for i, e in enumerate(results.episodes):
+    for i in range(len(results.episodes)):
         assert results.top_rows[i, 0] == results.chosen_row[i]
         sims = results.top_similarity[i]
         valid = ~np.isnan(sims)

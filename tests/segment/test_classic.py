@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -26,18 +24,6 @@ SYNTH_SETS = ((21, 640, 480), (22, 640, 480), (23, 320, 240))
 MIN_AREA = FilterConfig().min_area
 
 
-def shared_dir() -> Path:
-    """``../shared`` beside the repository (``SGCLI_SHARED`` overrides)."""
-    default = Path(__file__).resolve().parents[2].parent / "shared"
-    return Path(os.environ.get("SGCLI_SHARED", default))
-
-
-@pytest.fixture(scope="module")
-def realdata() -> Path:
-    path = shared_dir() / "realdata"
-    if not path.is_dir():
-        pytest.fail(f"{path} is missing: the tests need ../shared/realdata beside the repository")
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -231,13 +231,7 @@ def frame_of(rgb: np.ndarray, key: str = "synthetic/0") -> Frame:
     return Frame(key, rgb, None, np.zeros((h, w), np.int32), {}, None)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One intra-op thread: these tensors are small, and a busy 2-core runner starves a pool."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,117 @@
+"""``sgcli show``: the picture of one scored episode (candidates, choice, heatmap, supports, grasps)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sgcli.cli._console import cache_dir, console
+from sgcli.datasets.registry import open_dataset, resolve_root
+from sgcli.errors import ConfigError, SgcliError
+from sgcli.fewshot.score import ScorePaths
+from sgcli.report import episode_details, episode_row, save_image
+from sgcli.store.episodes import episodes_name, read_episodes
+
+
+def _evaluated_row(results_dir: Path, episodes_file: Path, i: int, row: dict) -> dict | None:
+    """Row ``i`` of the per-episode file ``evaluate`` wrote for this episodes file, if it is there."""
+    tag = episodes_file.stem.removeprefix("episodes-")
+    path = results_dir / f"episodes-{tag}.jsonl"
+    if not path.is_file():
+        return None
+    try:
+        lines = path.read_text().splitlines()
+        found = json.loads(lines[i]) if i < len(lines) else None
+    except (OSError, ValueError):
+        raise SgcliError(
+            f"{path}: not a readable per-episode file; rerun `sgcli evaluate` or pass another --results"
+        ) from None
+    if not found or found.get("query") != row["query"] or found.get("class_id") != row["class_id"]:
+        return None  # evaluated on other episodes: ignore it
+    return found
+
+
+def show(
+    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    split: Annotated[str, typer.Option(help="Split of the episodes file.")],
+    fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
+    shots: Annotated[int, typer.Option(help="Shots of the episodes file.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the episodes file.")] = 0,
+    episode: Annotated[
+        int, typer.Option(help="Index of the episode in the file (0-based, as in the report).")
+    ] = 0,
+    out: Annotated[Path, typer.Option(help="Picture to write (.png or .jpg).")] = Path(
+        "episode.png"
+    ),
+    heads: Annotated[
+        Path | None,
+        typer.Option(
+            help="Heads checkpoint: predict the grasp (else the grasp `evaluate` stored, if any)."
+        ),
+    ] = None,
+    results: Annotated[
+        Path | None,
+        typer.Option(
+            help="Results folder of `sgcli evaluate` to take the grasp from (default: in the cache).",
+            show_default=False,
+        ),
+    ] = None,
+    segmentator: Annotated[str, typer.Option(help="Whose candidates.")] = "classic",
+    scorer: Annotated[str, typer.Option(help="Whose episodes.")] = "handcrafted",
+    support_mode: Annotated[
+        str | None, typer.Option(help="Support mode of the episodes (default: the split's).")
+    ] = None,
+    scale: Annotated[
+        float | None,
+        typer.Option(
+            help="Frame-to-picture scale (default: small frames enlarged to 640 px).",
+            show_default=False,
+        ),
+    ] = None,
+    root: Annotated[
+        Path | None,
+        typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False),
+    ] = None,
+    camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
+    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    cache: Annotated[
+        Path | None,
+        typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False),
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda (heads).")] = "cpu",
+) -> None:
+    """Draw one episode: the query's candidates and the chosen one, its heatmap, the supports and the grasps."""
+    if scale is not None and not 0 < scale <= 8:
+        raise ConfigError(f"--scale {scale}: choose a value in (0, 8]")
+    reader = open_dataset(
+        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
+    )
+    paths = ScorePaths.of(cache_dir(cache), reader, segmentator, scorer)
+    mode = support_mode or reader.episode_protocol(split).support_mode
+    episodes_file = paths.folder / episodes_name(split, fold, shots, seed, mode)
+    scored = read_episodes(episodes_file)
+    if scored.attrs.get("dataset") not in (None, reader.name):
+        raise SgcliError(
+            f"{episodes_file}: episodes of {scored.attrs.get('dataset')!r}, not {reader.name}; pass the right --cache"
+        )
+    n = len(scored.episodes)
+    if not 0 <= episode < n:
+        hint = "it has no episode; rerun `sgcli score` with -n" if n == 0 else f"choose 0..{n - 1}"
+        raise ConfigError(
+            f"--episode {episode}: {episodes_file} has {n} episode{'s' if n != 1 else ''}; {hint}"
+        )
+    row = episode_row(scored, episode)
+    if heads is None:
+        evaluated = _evaluated_row(results or paths.folder / "results", episodes_file, episode, row)
+        if evaluated is not None:
+            row.update({k: evaluated[k] for k in ("grasp", "a_sem", "a_sem_gr") if k in evaluated})
+    details = episode_details(reader, paths, row, heads, device, seed=seed)
+    path = save_image(out, details.figure(scale, seed))
+    image_h, image_w = details.frame.height, details.frame.width
+    console.print(
+        f"wrote {path} (episode {episode} of {n} in {episodes_file.name}, frame {image_w}x{image_h})"
+    )
+    console.print(details.summary(), highlight=False, soft_wrap=True)
