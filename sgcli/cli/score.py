@@ -12,6 +12,7 @@ from sgcli.datasets.episodes import SUPPORT_MODES
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import CropConfig
+from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.registry import EMBEDDERS, build_embedder
 from sgcli.fewshot.score import run_calibration, run_score
 from sgcli.segment.registry import SEGMENTATORS
@@ -42,6 +43,8 @@ def score(
     batch_size: Annotated[int, typer.Option(help="Crops per forward pass.", rich_help_panel=MODEL)] = 64,
     device: Annotated[str, typer.Option(help="cpu or cuda.", rich_help_panel=MODEL)] = "cpu",
     crop_margin: Annotated[float, typer.Option(help="Crop margin, fraction of the box's longer side.", rich_help_panel=MODEL)] = 0.1,
+    finetune_steps: Annotated[int, typer.Option(help="PMF-style fine-tuning steps per episode on its supports (0 = off; ViT scorers; no cache).", rich_help_panel=MODEL)] = 0,
+    finetune_lr: Annotated[float, typer.Option(help="Fine-tuning learning rate.", rich_help_panel=MODEL)] = 1e-5,
     cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
     force: Annotated[bool, typer.Option(help="Replace embedding caches of another configuration.")] = False,
 ) -> None:
@@ -81,6 +84,7 @@ def score(
             threshold if multi_instance else None,
             force,
             progress,
+            FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
         )
     console.print(
         f"{summary.episodes_path}: {summary.episodes} episodes ({summary.chosen_rate:.0%} with a candidate); "

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -22,7 +23,7 @@ import numpy as np
 
 from sgcli.datasets.base import Dataset
 from sgcli.datasets.episodes import split_episodes
-from sgcli.errors import DataError, SgcliError
+from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.fewshot.base import Embedder
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import TOP_K, prototype, rank
@@ -143,10 +144,49 @@ def _embed(embedder: Embedder, rgb: np.ndarray, masks: list[np.ndarray], crop_co
     return embedder.embed(crops, crop_masks)
 
 
-def rank_episodes(
-    episodes, candidates: CandidateStore, embeddings: EmbeddingStore, threshold: float | None
-) -> EpisodeResults:
-    """The classifier's choice for every episode, from cached features only."""
+def cached_features(embeddings: EmbeddingStore):
+    """Features of an episode from the caches: (k, D) supports and (n, D) query candidates."""
+
+    def features(episode):
+        try:
+            supports = np.stack([embeddings.support(s.key, s.instance_id) for s in episode.supports])
+            return supports, embeddings.candidates_of(episode.query)
+        except KeyError as exc:
+            raise SgcliError(f"{exc.args[0]}: not in the embedding cache; rerun `sgcli score` without --limit") from None
+
+    return features
+
+
+def finetuned_features(
+    dataset: Dataset, candidates: CandidateStore, embedder: Embedder, crop_config: CropConfig, finetune, seed: int
+):
+    """Features of an episode from a copy of the ViT fine-tuned on its supports (no cache)."""
+    from sgcli.fewshot.finetune import finetuned
+
+    size = embedder.input_size
+
+    def features(episode):
+        support_crops, negative_crops = [], []
+        for s in episode.supports:
+            frame = dataset.load(s.key)
+            crops, _ = masked_crops(frame.rgb, frame.instance_mask(s.instance_id)[None], size, crop_config)
+            support_crops.append(crops[0])
+            others = [i for i in sorted(frame.instance_classes) if i != s.instance_id and frame.instance_mask(i).any()]
+            if others:
+                negative_crops.extend(masked_crops(frame.rgb, np.stack([frame.instance_mask(i) for i in others]), size, crop_config)[0])
+        tuned, _ = finetuned(embedder, np.stack(support_crops), np.asarray(negative_crops), finetune, seed)
+        query = dataset.load(episode.query)
+        rles = candidates.rles(episode.query)
+        masks = list(rle_utils.decode(rles)) if rles else []
+        return tuned.embed(np.stack(support_crops), np.ones((len(support_crops), size, size), bool)), _embed(
+            tuned, query.rgb, masks, crop_config
+        )
+
+    return features
+
+
+def rank_episodes(episodes, candidates: CandidateStore, features_of, threshold: float | None) -> EpisodeResults:
+    """The classifier's choice for every episode; ``features_of(episode)`` gives (supports, candidates)."""
     n = len(episodes)
     chosen_row = np.full(n, -1, np.int64)
     similarity = np.full(n, np.nan, np.float32)
@@ -155,11 +195,7 @@ def rank_episodes(
     n_candidates = np.zeros(n, np.int32)
     above_start, above_rows = [0], []
     for i, episode in enumerate(episodes):
-        try:
-            supports = np.stack([embeddings.support(s.key, s.instance_id) for s in episode.supports])
-            features = embeddings.candidates_of(episode.query)
-        except KeyError as exc:
-            raise SgcliError(f"{exc.args[0]}: not in the embedding cache; rerun `sgcli score` without --limit") from None
+        supports, features = features_of(episode)
         first_row = candidates.rows_of(episode.query).start
         result = rank(features, prototype(supports), threshold)
         n_candidates[i] = len(features)
@@ -200,8 +236,11 @@ def run_score(
     threshold: float | None = None,
     force: bool = False,
     progress: Progress | None = None,
+    finetune=None,
 ) -> ScoreSummary:
     """Embed the split (cached) and write the episodes file with the classifier's choices."""
+    if finetune is not None and finetune.steps > 0 and not hasattr(embedder, "model"):
+        raise ConfigError(f"--finetune-steps needs a ViT scorer (pmf or dino), not {embedder.name}")
     paths = ScorePaths.of(cache_dir, dataset, segmentator, embedder.name)
     with open_candidates(paths.candidates) as candidates:
         episodes = split_episodes(
@@ -220,7 +259,11 @@ def run_score(
         embed_seconds = time.perf_counter() - start
         start = time.perf_counter()
         embeddings = EmbeddingStore(paths.embeddings, paths.supports)
-        results = rank_episodes(episodes, candidates, embeddings, threshold)
+        if finetune is not None and finetune.steps > 0:
+            features_of = finetuned_features(dataset, candidates, embedder, crop_config, finetune, seed)
+        else:
+            features_of = cached_features(embeddings)
+        results = rank_episodes(episodes, candidates, features_of, threshold)
         rank_seconds = time.perf_counter() - start
         protocol = dataset.episode_protocol(split)
         results.attrs = {
@@ -237,8 +280,12 @@ def run_score(
             "threshold": math.nan if threshold is None else threshold,
             "candidates_hash": candidates.attrs.get("config_hash", ""),
             "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
+            "finetune": json.dumps(finetune.to_json() if finetune is not None else {"steps": 0}),
         }
-    path = paths.folder / episodes_name(split, fold, shots, seed, support_mode or protocol.support_mode)
+    name = episodes_name(split, fold, shots, seed, support_mode or protocol.support_mode)
+    if finetune is not None and finetune.steps > 0:
+        name = name.replace(".h5", f"-ft{finetune.steps}.h5")
+    path = paths.folder / name
     write_episodes(path, results)
     chosen = float(np.mean(results.chosen_row >= 0)) if len(episodes) else 0.0
     return ScoreSummary(path, len(episodes), frames, crops, embed_seconds, rank_seconds, chosen)

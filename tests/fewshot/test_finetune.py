@@ -1,0 +1,54 @@
+"""Optional PMF-style fine-tuning on each episode's supports, with a small random ViT."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sgcli.datasets.graspnet import GraspNetDataset
+from sgcli.errors import ConfigError
+from sgcli.fewshot.crops import masked_crops
+from sgcli.fewshot.finetune import FinetuneConfig, finetuned
+from sgcli.fewshot.handcrafted import HandcraftedEmbedder
+from sgcli.fewshot.score import run_score
+from sgcli.fewshot.vit import PmfEmbedder, VitConfig, build_vit
+from sgcli.segment.candidate_filter import FilterConfig
+from sgcli.segment.classic import ClassicSegmentator
+from sgcli.segment.propose import run_propose
+from sgcli.store.episodes import read_episodes
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+@pytest.fixture(scope="module")
+def embedder():
+    torch.manual_seed(0)
+    model = build_vit("vit_small_patch16", 64)
+    return PmfEmbedder(VitConfig(checkpoint=None, arch="vit_small_patch16", input_size=64), model=model)
+
+
+def test_loss_falls_and_the_original_is_untouched(synth_root, embedder):
+    frame = GraspNetDataset(synth_root).load("scene_0000/kinect/0000")
+    ids = sorted(frame.instance_classes)
+    crops, _ = masked_crops(frame.rgb, np.stack([frame.instance_mask(i) for i in ids]), 64)
+    before = {k: v.clone() for k, v in embedder.model.state_dict().items()}
+    tuned, losses = finetuned(embedder, crops[:1], crops[1:], FinetuneConfig(steps=6, lr=1e-4), seed=0)
+    assert len(losses) == 6 and losses[-1] < losses[0]
+    for k, v in embedder.model.state_dict().items():
+        assert torch.equal(v, before[k])  # fine-tuning works on a copy
+    assert not np.allclose(tuned.embed(crops, None), embedder.embed(crops, None))
+
+
+def test_score_with_finetuning(synth_root, embedder, tmp_path):
+    dataset = GraspNetDataset(synth_root)
+    run_propose(dataset, dataset.frame_refs()[:9], ClassicSegmentator(), FilterConfig(), tmp_path)
+    kwargs = dict(split="train", fold=None, shots=1, n_episodes=3, seed=0, cache_dir=tmp_path, segmentator="classic")
+    plain = run_score(dataset, embedder=embedder, **kwargs)
+    tuned = run_score(dataset, embedder=embedder, finetune=FinetuneConfig(steps=2, lr=1e-4), **kwargs)
+    assert tuned.episodes_path.name.endswith("-ft2.h5") and plain.episodes_path != tuned.episodes_path
+    a, b = read_episodes(plain.episodes_path), read_episodes(tuned.episodes_path)
+    assert [e.query for e in a.episodes] == [e.query for e in b.episodes]
+    assert not np.allclose(a.similarity, b.similarity)
+    with pytest.raises(ConfigError, match="ViT scorer"):
+        run_score(dataset, embedder=HandcraftedEmbedder(), finetune=FinetuneConfig(steps=1), **kwargs)
