@@ -224,12 +224,26 @@ def run_evaluate(
         "iou_mode": iou_mode,
         "heads": None if heads_path is None else str(heads_path),
         "heads_preset": None if heads is None else heads.preset.to_json(),
-        "candidates": candidates.attrs.get("config", ""),
+        "candidates": json.loads(candidates.attrs.get("config", "{}")),
+        "embeddings": _stored_config(paths.embeddings),
+        "heads_training": None
+        if heads is None
+        else {"dataset": heads.dataset, "heatmap": heads.heatmap, "epochs": heads.epochs, "bins": heads.bins.to_json()},
     }
     summary = {"config": config, "runs": [r.to_json() for r in runs], "mean_over_folds": mean_over_folds(runs)}
     (out_dir / f"results-{split}.json").write_text(json.dumps(summary, indent=2))
     (out_dir / f"results-{split}.md").write_text(markdown_table(dataset.name, split, runs, config))
     return runs, out_dir
+
+
+def _stored_config(path: Path) -> dict:
+    """The configuration a cache file records (its ``config`` attr), without reading its data."""
+    import h5py
+
+    from sgcli.store.ragged import table_files
+
+    with h5py.File(table_files(path)[0], "r") as f:
+        return json.loads(f.attrs.get("config", "{}"))
 
 
 METRIC_KEYS = ("miou", "fb_iou", "ap", "ap50", "ar1", "a_sem", "a_sem_gr")
