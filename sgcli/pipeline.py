@@ -21,16 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from sgcli.datasets.records import Frame
-from sgcli.device import resolve_device
 from sgcli.errors import DataError
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import prototype, rank
 from sgcli.fewshot.registry import build_embedder
-from sgcli.grasp.decode import decode_grasp, mask_axis_grasp
+from sgcli.grasp.decode import mask_axis_grasp
 from sgcli.grasp.geometry import reproject
-from sgcli.grasp.heads import HEADS
-from sgcli.grasp.targets import WorkGrid, head_inputs
-from sgcli.grasp.train import HeadsCheckpoint, predict_maps
+from sgcli.grasp.predict import GraspPredictor
 from sgcli.segment import rle as rle_utils
 from sgcli.segment.base import Proposals
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
@@ -159,12 +156,7 @@ class Pipeline:
     ) -> None:
         self.segmentator = build_segmentator(segmentator, None, device=device, **(segmentator_options or {}))
         self.embedder = build_embedder(scorer, device=device, **(scorer_options or {}))
-        self.heads = HeadsCheckpoint.load(heads) if heads is not None else None
-        self.device = device
-        self.models = None
-        if self.heads is not None:
-            torch_device = resolve_device(device)
-            self.models = {h: self.heads.model(h).to(torch_device).eval() for h in HEADS}
+        self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None
         self.threshold = threshold
         self.filter_config = filter_config
         self.crop_config = crop_config
@@ -219,14 +211,10 @@ class Pipeline:
             candidates=listed,
             above_threshold=[int(i) for i in ranking.above],
         )
-        if self.heads is not None:
-            grid = WorkGrid.for_frame(frame.height, frame.width, self.heads.preset.long_side)
+        if self.predictor is not None:
             heatmap = candidates.heatmaps[chosen] if candidates.heatmaps is not None else masks[chosen].astype(np.uint8) * 255
-            maps = predict_maps(self.heads, head_inputs(frame.depth, heatmap, grid), self.device, self.models)
-            decoded = decode_grasp(
-                maps["quality"], maps["angle"], maps["width"], grid, self.heads.bins, frame.depth,
-                float(K[0, 0]), np.random.default_rng(self.seed),
-            )  # fmt: skip
+            # A fresh generator per call: the same frame always gives the same grasp.
+            decoded = self.predictor.grasp(frame.depth, heatmap, float(K[0, 0]), np.random.default_rng(self.seed))
             result.grasp_px, result.quality, result.grasp_source = decoded.rect, decoded.quality, "heads"
         else:
             result.grasp_px, result.grasp_source = mask_axis_grasp(masks[chosen]), "mask-axis"

@@ -32,6 +32,7 @@ from sgcli.datasets.base import Dataset
 from sgcli.datasets.records import Frame
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.fewshot.score import ScorePaths, open_candidates
+from sgcli.grasp.predict import GraspPredictor
 from sgcli.segment import rle as rle_utils
 from sgcli.store.candidates import CandidateStore
 from sgcli.store.episodes import EpisodeResults, episodes_name, read_episodes
@@ -112,38 +113,6 @@ def _parse_support(text: str) -> tuple[str, int]:
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
     union = int(np.logical_or(a, b).sum())
     return int(np.logical_and(a, b).sum()) / union if union else 1.0
-
-
-class HeadsRunner:
-    """A heads checkpoint with its models built once, decoding grasps like ``evaluate`` does."""
-
-    def __init__(self, heads, device: str = "cpu", seed: int = 0) -> None:
-        from sgcli.device import resolve_device
-        from sgcli.grasp.heads import HEADS
-        from sgcli.grasp.train import HeadsCheckpoint
-
-        self.checkpoint = (
-            heads if isinstance(heads, HeadsCheckpoint) else HeadsCheckpoint.load(Path(heads))
-        )
-        self.device = device
-        torch_device = resolve_device(device)
-        self.models = {h: self.checkpoint.model(h).to(torch_device).eval() for h in HEADS}
-        self.rng = np.random.default_rng(seed)
-
-    def grasp(self, frame: Frame, heatmap: np.ndarray) -> tuple[np.ndarray, float]:
-        """(5,) rectangle and its quality Q_f from the frame's depth and a candidate's heatmap."""
-        from sgcli.grasp.decode import decode_grasp
-        from sgcli.grasp.targets import WorkGrid, head_inputs
-        from sgcli.grasp.train import predict_maps
-
-        ck = self.checkpoint
-        grid = WorkGrid.for_frame(frame.height, frame.width, ck.preset.long_side)
-        maps = predict_maps(ck, head_inputs(frame.depth, heatmap, grid), self.device, self.models)
-        fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
-        decoded = decode_grasp(
-            maps["quality"], maps["angle"], maps["width"], grid, ck.bins, frame.depth, fx, self.rng
-        )
-        return decoded.rect, decoded.quality
 
 
 @dataclass
@@ -310,7 +279,7 @@ def episode_details(
     """Load one episode (see the module docstring for ``row``).
 
     Args:
-        heads: a heads checkpoint path, a ``HeadsCheckpoint``, a :class:`HeadsRunner` or None
+        heads: a heads checkpoint path, a ``HeadsCheckpoint``, a :class:`~sgcli.grasp.predict.GraspPredictor` or None
             (use the row's ``grasp`` if it has one).
         candidates: an open candidates file (default: open ``paths.candidates`` for this call).
         iou_mode: A_semGR's rectangle IoU, ``exact`` or ``raster`` (as ``evaluate --iou-mode``).
@@ -364,10 +333,12 @@ def episode_details(
         )
     source, quality = ("results" if row.get("grasp") is not None else ""), None
     if heads is not None:
-        runner = heads if isinstance(heads, HeadsRunner) else HeadsRunner(heads, device, seed)
+        predictor = heads if isinstance(heads, GraspPredictor) else GraspPredictor(heads, device, seed)
         rect = None
         if chosen >= 0 and frame.depth is not None:
-            rect, quality = runner.grasp(frame, heatmap)
+            fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
+            decoded = predictor.grasp(frame.depth, heatmap, fx)
+            rect, quality = decoded.rect, decoded.quality
         sem, sem_gr = grasp_hits(rect, gt_grasps, iou_mode, (frame.height, frame.width))
         row.update(
             {
@@ -654,7 +625,7 @@ def write_report(
         ) from None
     names = dataset.class_names()
     iou_mode = config.get("iou_mode", "exact")
-    runner = HeadsRunner(heads, device, seed) if heads is not None else None
+    predictor = GraspPredictor(heads, device, seed) if heads is not None else None
 
     plans = []  # (run, tag, rows file, rows, sample indices, failure indices)
     for i, run in enumerate(runs):
@@ -745,7 +716,7 @@ def write_report(
                             dataset,
                             paths,
                             rows[j],
-                            runner,
+                            predictor,
                             device,
                             candidates=candidates,
                             iou_mode=iou_mode,

@@ -295,16 +295,6 @@ def train_heads(
     return checkpoint
 
 
-def predict_maps(checkpoint: HeadsCheckpoint, inputs: np.ndarray, device: str = "cpu", models=None) -> dict[str, np.ndarray]:
-    """Logits of every head for one (2, Hp, Wp) input: head -> (C, Hp, Wp) float32."""
-    torch_device = resolve_device(device)
-    models = models or {h: checkpoint.model(h).to(torch_device).eval() for h in HEADS}
-    with torch.inference_mode():
-        x = torch.from_numpy(inputs)[None].to(torch_device)
-        return {h: m(x)[0].float().cpu().numpy() for h, m in models.items()}
-
-
-
 def samples_from_episodes(episodes, heatmap: str, index) -> list[Sample]:
     """Training samples of an episodes file; refuses a split whose target classes have no grasps.
 

@@ -27,13 +27,10 @@ import numpy as np
 
 from sgcli.datasets.base import Dataset
 from sgcli.datasets.index import build_index
-from sgcli.device import resolve_device
 from sgcli.fewshot.calibrate import best_similarity, negative_episodes
 from sgcli.fewshot.score import ScorePaths, open_candidates
-from sgcli.grasp.decode import decode_grasp
-from sgcli.grasp.heads import HEADS
-from sgcli.grasp.targets import WorkGrid, head_inputs
-from sgcli.grasp.train import HeadsCheckpoint, predict_maps
+from sgcli.grasp.predict import GraspPredictor
+from sgcli.grasp.train import HeadsCheckpoint
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator
@@ -95,11 +92,7 @@ def evaluate_run(
     ious = IoUAccumulator()
     grasps = GraspAccumulator()
     coco = CocoCollector(dataset.class_names())
-    rng = np.random.default_rng(seed)
-    models = None
-    if heads is not None:
-        torch_device = resolve_device(device)
-        models = {h: heads.model(h).to(torch_device).eval() for h in HEADS}
+    predictor = GraspPredictor(heads, device, seed) if heads is not None else None
     rows = []
     for i, (episode, row) in enumerate(zip(results.episodes, results.chosen_row)):
         frame = dataset.load(episode.query)
@@ -127,10 +120,8 @@ def evaluate_run(
             target = frame.grasps.rects[np.isin(frame.grasps.instance_ids, instance_ids)]
             rect = None
             if row >= 0 and frame.depth is not None:
-                grid = WorkGrid.for_frame(frame.height, frame.width, heads.preset.long_side)
-                maps = predict_maps(heads, head_inputs(frame.depth, _heatmap(candidates, int(row)), grid), device, models)
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
-                rect = decode_grasp(maps["quality"], maps["angle"], maps["width"], grid, heads.bins, frame.depth, fx, rng).rect
+                rect = predictor.grasp(frame.depth, _heatmap(candidates, int(row)), fx).rect
             sem, sem_gr = grasp_hits(rect, target, iou_mode, (frame.height, frame.width))
             grasps.add(sem, sem_gr)
             record.update({"grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr})

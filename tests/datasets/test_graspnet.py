@@ -90,7 +90,7 @@ def test_listing_reads_no_image_and_splits_by_scene(tmp_path):
         dataset.frame_refs("val")
 
 
-def test_full_size_listing_is_fast(tmp_path):
+def test_full_size_listing(tmp_path):
     make_skeleton(tmp_path)
     start = time.perf_counter()
     refs = GraspNetDataset(tmp_path).frame_refs()

@@ -13,9 +13,9 @@ from sgcli.datasets.index import build_index
 from sgcli.errors import SgcliError
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
 from sgcli.fewshot.score import ScorePaths, run_score
-from sgcli.grasp.decode import decode_grasp, peak_baseline
-from sgcli.grasp.targets import WorkGrid, head_inputs
-from sgcli.grasp.train import HeadsCheckpoint, predict_maps, samples_from_episodes, train_heads
+from sgcli.grasp.decode import peak_baseline
+from sgcli.grasp.predict import GraspPredictor
+from sgcli.grasp.train import HeadsCheckpoint, samples_from_episodes, train_heads
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
@@ -58,17 +58,14 @@ def test_heads_beat_the_peak_baseline(trained):
     theta, width = float(np.median(rects[:, 2])), float(np.median(rects[:, 3]))
     results = read_episodes(test_episodes)
     heads_acc, base_acc = GraspAccumulator(), GraspAccumulator()
-    rng = np.random.default_rng(0)
+    predictor = GraspPredictor(checkpoint)
     with CandidateStore(paths.candidates) as store:
         for e, row in zip(results.episodes, results.chosen_row):
             frame = dataset.load(e.query)
             ids = [i for i, c in frame.instance_classes.items() if c == e.class_id]
             gt = frame.grasps.rects[np.isin(frame.grasps.instance_ids, ids)]
             heat = store.table.read("heatmaps", slice(int(row), int(row) + 1))[0]
-            grid = WorkGrid.for_frame(frame.height, frame.width, checkpoint.preset.long_side)
-            maps = predict_maps(checkpoint, head_inputs(frame.depth, heat, grid))
-            rect = decode_grasp(maps["quality"], maps["angle"], maps["width"], grid, checkpoint.bins, frame.depth,
-                                float(frame.intrinsics[0, 0]), rng).rect  # fmt: skip
+            rect = predictor.grasp(frame.depth, heat, float(frame.intrinsics[0, 0])).rect
             heads_acc.add(*grasp_hits(rect, gt))
             base_acc.add(*grasp_hits(peak_baseline(heat, frame.height, frame.width, theta, width), gt))
     print(f"A_semGR heads {heads_acc.a_sem_gr():.2f} vs peak baseline {base_acc.a_sem_gr():.2f}; "

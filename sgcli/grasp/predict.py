@@ -1,0 +1,58 @@
+"""Grasps from trained heads: depth + a candidate's heatmap -> the decoded grasp.
+
+The one place that runs the three heads for inference; ``evaluate``,
+``sgcli.Pipeline``, the report pictures and the tests all call it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sgcli.device import resolve_device
+from sgcli.grasp.decode import DecodedGrasp, decode_grasp
+from sgcli.grasp.heads import HEADS
+from sgcli.grasp.targets import WorkGrid, head_inputs
+from sgcli.grasp.train import HeadsCheckpoint
+
+
+class GraspPredictor:
+    """A heads checkpoint with its three models built once.
+
+    Args:
+        heads: a ``HeadsCheckpoint`` or the path of one.
+        device: torch device of the heads.
+        seed: seed of the decoder's tie-break (one generator for the predictor's life,
+            unless :meth:`grasp` is given its own).
+    """
+
+    def __init__(self, heads: HeadsCheckpoint | Path, device: str = "cpu", seed: int = 0) -> None:
+        self.checkpoint = heads if isinstance(heads, HeadsCheckpoint) else HeadsCheckpoint.load(Path(heads))
+        self.device = resolve_device(device)
+        self.models = {h: self.checkpoint.model(h).to(self.device).eval() for h in HEADS}
+        self.rng = np.random.default_rng(seed)
+
+    def maps(self, inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """Logits of every head for one (2, Hp, Wp) input: head -> (C, Hp, Wp) float32."""
+        with torch.inference_mode():
+            x = torch.from_numpy(inputs)[None].to(self.device)
+            return {h: m(x)[0].float().cpu().numpy() for h, m in self.models.items()}
+
+    def grasp(
+        self, depth: np.ndarray, heatmap: np.ndarray, fx: float | None, rng: np.random.Generator | None = None
+    ) -> DecodedGrasp:
+        """The grasp of one frame.
+
+        Args:
+            depth: (H, W) float32 metres, NaN = invalid.
+            heatmap: the chosen candidate's heatmap (uint8, any size of the frame's aspect).
+            fx: focal length in pixels (metric width bins need it).
+        """
+        ck = self.checkpoint
+        grid = WorkGrid.for_frame(depth.shape[0], depth.shape[1], ck.preset.long_side)
+        maps = self.maps(head_inputs(depth, heatmap, grid))
+        return decode_grasp(
+            maps["quality"], maps["angle"], maps["width"], grid, ck.bins, depth, fx, rng or self.rng
+        )
