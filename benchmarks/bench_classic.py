@@ -26,10 +26,10 @@ import scipy.io
 
 from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
-from sgcli.datasets.records import Frame
 from sgcli.datasets.synth import SynthConfig, generate_synthetic
 from sgcli.segment.candidate_filter import filter_candidates
 from sgcli.segment.classic import ClassicSegmentator
+from sgcli.structures.frame import Frame
 
 REPO = Path(__file__).resolve().parents[1]
 

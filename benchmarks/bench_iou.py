@@ -39,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from sgcli.grasp import geometry  # noqa: E402
-from sgcli.grasp.rectangles import to_corners, wrap_angle  # noqa: E402
+from sgcli.structures.rectangles import to_corners, wrap_angle  # noqa: E402
 
 FRAME_W, FRAME_H = 1280, 720
 

@@ -51,9 +51,9 @@ from segment_anything import (  # noqa: E402
     sam_model_registry,
 )
 
-from sgcli.datasets.records import Frame  # noqa: E402
-from sgcli.segment import rle as rle_utils  # noqa: E402
 from sgcli.segment.sam import SamConfig, SamSegmentator  # noqa: E402
+from sgcli.structures import rle as rle_utils  # noqa: E402
+from sgcli.structures.frame import Frame  # noqa: E402
 from tests.segment.test_sam import shape_sam  # noqa: E402
 
 

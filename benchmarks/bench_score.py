@@ -25,11 +25,11 @@ from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
 from sgcli.fewshot.ranking import prototype, rank
 from sgcli.fewshot.score import ScorePaths, run_score
-from sgcli.segment import rle as rle_utils
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
 from sgcli.segment.propose import run_propose
 from sgcli.store.candidates import CandidateStore
+from sgcli.structures import rle as rle_utils
 
 
 def main() -> None:

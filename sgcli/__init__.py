@@ -8,10 +8,14 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str):
-    if name in ("Pipeline", "GraspResult", "Support"):
+    if name in ("Pipeline", "GraspResult"):
         from sgcli import pipeline
 
         return getattr(pipeline, name)
+    if name == "SupportPicture":
+        from sgcli.structures.supports import SupportPicture
+
+        return SupportPicture
     if name == "load_supports":
         from sgcli.support import load_supports
 

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.datasets.records import Frame
 from sgcli.errors import DataError
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import prototype, rank
@@ -28,30 +27,12 @@ from sgcli.fewshot.registry import build_embedder
 from sgcli.grasp.decode import mask_axis_grasp
 from sgcli.grasp.geometry import reproject
 from sgcli.grasp.predict import GraspPredictor
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.segment.registry import build_segmentator
-
-
-@dataclass
-class Support:
-    """One support picture: (H, W, 3) uint8 RGB and its (H, W) bool mask of the target."""
-
-    rgb: np.ndarray
-    mask: np.ndarray
-    name: str = "support"
-
-    def __post_init__(self) -> None:
-        if self.rgb.ndim != 3 or self.rgb.shape[2] != 3:
-            raise DataError(f"{self.name}: support image of shape {self.rgb.shape}, expected HxWx3 RGB")
-        if self.mask.shape != self.rgb.shape[:2]:
-            raise DataError(
-                f"{self.name}: mask of size {self.mask.shape[::-1]} for an image of {self.rgb.shape[1::-1]}; "
-                "give the mask of that image"
-            )
-        if not self.mask.any():
-            raise DataError(f"{self.name}: the support mask is empty; mark the target's pixels")
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.frame import Frame
+from sgcli.structures.proposals import Proposals
+from sgcli.structures.supports import SupportPicture
 
 
 @dataclass
@@ -162,7 +143,7 @@ class Pipeline:
         self.crop_config = crop_config
         self.seed = seed
 
-    def prototype(self, supports: list[Support]) -> np.ndarray:
+    def prototype(self, supports: list[SupportPicture]) -> np.ndarray:
         """(D,) unit prototype of the supports."""
         if not supports:
             raise DataError("no support picture given; pass at least one --support")
@@ -176,7 +157,7 @@ class Pipeline:
         proposals = self.segmentator.propose(frame)
         return proposals.select(filter_candidates(proposals, self.filter_config).keep)
 
-    def grasp(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, supports: list[Support]) -> GraspResult:
+    def grasp(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, supports: list[SupportPicture]) -> GraspResult:
         """The grasp of the target in one frame.
 
         Args:

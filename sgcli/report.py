@@ -29,13 +29,14 @@ import cv2
 import numpy as np
 
 from sgcli.datasets.base import Dataset
-from sgcli.datasets.records import Frame
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.fewshot.score import ScorePaths, open_candidates
 from sgcli.grasp.predict import GraspPredictor
-from sgcli.segment import rle as rle_utils
 from sgcli.store.candidates import CandidateStore
-from sgcli.store.episodes import EpisodeResults, episodes_name, read_episodes
+from sgcli.store.episodes import episodes_name, read_episodes
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.episodes import EpisodeResults
+from sgcli.structures.frame import Frame
 from sgcli.viz import bar_chart, episode_figure
 
 Progress = Callable[[int, int], None]

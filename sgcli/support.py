@@ -24,7 +24,7 @@ import numpy as np
 
 from sgcli.datasets.imageio import read_rgb, write_png
 from sgcli.errors import ConfigError, DataError
-from sgcli.pipeline import Support
+from sgcli.structures.supports import SupportPicture
 
 
 def supports_dir(option: Path | None) -> Path:
@@ -83,7 +83,7 @@ def add_support(
         target = np.zeros(rgb.shape[:2], bool)
         target[max(0, int(round(y))) : int(round(y + h)), max(0, int(round(x))) : int(round(x + w))] = True
         source = f"box {list(box)} taken as the mask (no SAM checkpoint)"
-    Support(rgb, target, str(image))  # validates size and emptiness
+    SupportPicture(rgb, target, str(image))  # validates size and emptiness
     folder = Path(base) / name
     folder.mkdir(parents=True, exist_ok=True)
     index_path = folder / "support.json"
@@ -98,12 +98,12 @@ def add_support(
     return folder
 
 
-def load_supports(spec: str | Path, base: Path | None = None) -> list[Support]:
+def load_supports(spec: str | Path, base: Path | None = None) -> list[SupportPicture]:
     """Supports from ``image.png:mask.png``, a support folder, or a set name under ``base``."""
     text = str(spec)
     if ":" in text and not Path(text).exists():
         image, mask = text.split(":", 1)
-        return [Support(read_rgb(Path(image)), read_mask(Path(mask)), image)]
+        return [SupportPicture(read_rgb(Path(image)), read_mask(Path(mask)), image)]
     folder = Path(text) if Path(text).is_dir() else supports_dir(base) / text
     index_path = folder / "support.json"
     if not index_path.is_file():
@@ -112,6 +112,6 @@ def load_supports(spec: str | Path, base: Path | None = None) -> list[Support]:
         )
     index = json.loads(index_path.read_text())
     return [
-        Support(read_rgb(folder / p["image"]), read_mask(folder / p["mask"]), str(folder / p["image"]))
+        SupportPicture(read_rgb(folder / p["image"]), read_mask(folder / p["mask"]), str(folder / p["image"]))
         for p in index["pictures"]
     ]

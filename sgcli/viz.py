@@ -3,7 +3,7 @@
 Every function takes and returns RGB ``uint8`` images ``(H, W, 3)``; write them
 with ``cv2.imwrite(path, cv2.cvtColor(image, cv2.COLOR_RGB2BGR))`` (what
 ``sgcli.report.save_image`` does). Grasp rectangles are ``(x, y, theta, w, h)``
-frame pixels (``sgcli.grasp.rectangles``).
+frame pixels (``sgcli.structures.rectangles``).
 
 - :func:`draw_grasp`: one rectangle, its two jaw plates thick.
 - :func:`grasp_overlay`: what ``sgcli grasp --overlay`` shows on the camera frame.
@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from sgcli.grasp.rectangles import to_corners
+from sgcli.structures.rectangles import to_corners
 
 Colour = tuple[int, int, int]
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from sgcli import Pipeline, Support, load_supports
+from sgcli import Pipeline, SupportPicture, load_supports
 from sgcli.cli import app
 from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.datasets.imageio import write_png
-from sgcli.segment import rle as rle_utils
+from sgcli.structures import rle as rle_utils
 
 runner = CliRunner()
 QUERY = "scene_0004/kinect/0000"
@@ -156,4 +156,4 @@ def test_bad_input(scene, tmp_path):
         assert needle in result.output.replace("\n", ""), result.output
         assert "Traceback" not in result.output
     with pytest.raises(Exception, match="empty"):
-        Support(query.rgb, np.zeros(query.rgb.shape[:2], bool))
+        SupportPicture(query.rgb, np.zeros(query.rgb.shape[:2], bool))

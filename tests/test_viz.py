@@ -17,8 +17,8 @@ from sgcli.cli.show import show
 from sgcli.datasets.registry import open_dataset
 from sgcli.fewshot.score import ScorePaths, open_candidates
 from sgcli.report import episode_details, render_episode, write_report
-from sgcli.segment import rle as rle_utils
 from sgcli.store.episodes import read_episodes
+from sgcli.structures import rle as rle_utils
 
 if "show" not in [c.name for c in app.registered_commands]:  # until sgcli.cli registers it
     app.command("show")(show)

@@ -66,7 +66,7 @@ def grasp(
     os.replace(tmp, out)
     if overlay is not None:
         from sgcli.datasets.imageio import write_png
-        from sgcli.segment import rle as rle_utils
+        from sgcli.structures import rle as rle_utils
         from sgcli.viz import grasp_overlay
 
         mask = rle_utils.decode_one(result.mask_rle) if result.mask_rle is not None else None

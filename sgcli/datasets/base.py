@@ -12,8 +12,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 
-from sgcli.datasets.records import Frame
 from sgcli.errors import ConfigError
+from sgcli.structures.frame import Frame
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ the same seed gives the same episodes whatever order the index was built in.
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,32 +31,9 @@ import numpy as np
 from sgcli.datasets.base import Dataset, EpisodeProtocol
 from sgcli.datasets.index import InstanceIndex, Progress, build_index
 from sgcli.errors import ConfigError
+from sgcli.structures.episodes import Episode, SupportRef
 
 SUPPORT_MODES = ("other-image", "same-image")
-
-
-@dataclass(frozen=True)
-class Support:
-    """One support: an instance of the target class in a frame."""
-
-    key: str
-    instance_id: int
-
-
-@dataclass(frozen=True)
-class Episode:
-    """A query frame, its target class and the k supports."""
-
-    query: str
-    class_id: int
-    supports: tuple[Support, ...]
-
-    def to_json(self) -> dict:
-        return {
-            "query": self.query,
-            "class_id": self.class_id,
-            "supports": [{"key": s.key, "instance_id": s.instance_id} for s in self.supports],
-        }
 
 
 def sample_episodes(
@@ -151,11 +128,11 @@ def sample_episodes(
 
 def _draw_supports(
     rng: np.random.Generator, pool: list[tuple[str, int]], shots: int, mode: str
-) -> tuple[Support, ...]:
+) -> tuple[SupportRef, ...]:
     if mode == "same-image":
         # The query holds few instances of the class: k > their number repeats them.
         picks = rng.choice(len(pool), size=shots, replace=shots > len(pool))
-        return tuple(Support(*pool[p]) for p in picks)
+        return tuple(SupportRef(*pool[p]) for p in picks)
     # One support per frame: pick k distinct frames, then one instance in each.
     by_frame: dict[str, list[int]] = defaultdict(list)
     for key, instance in pool:
@@ -166,7 +143,7 @@ def _draw_supports(
     for p in picks:
         instances = by_frame[frames[p]]
         supports.append(
-            Support(
+            SupportRef(
                 frames[p],
                 instances[rng.integers(len(instances))] if len(instances) > 1 else instances[0],
             )

@@ -35,10 +35,10 @@ import scipy.io
 
 from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo, SplitSpec
 from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
-from sgcli.datasets.records import Frame, Grasps
 from sgcli.datasets.splits import SplitDef, check_split_ids, load_split_file
 from sgcli.errors import ConfigError, DataError
-from sgcli.grasp import rectangles
+from sgcli.structures import rectangles
+from sgcli.structures.frame import Frame, Grasps
 
 CAMERAS = ("kinect", "realsense")
 FRAMES_PER_SCENE = 256

@@ -54,10 +54,10 @@ from sgcli.datasets.base import (
     SplitSpec,
 )
 from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
-from sgcli.datasets.records import Frame, Grasps
 from sgcli.datasets.splits import SplitDef, check_split_ids, load_split_file
 from sgcli.errors import ConfigError, DataError
-from sgcli.grasp import rectangles
+from sgcli.structures import rectangles
+from sgcli.structures.frame import Frame, Grasps
 
 #: OCID-grasp class ids and names (1..31).
 CLASS_NAMES: dict[int, str] = {

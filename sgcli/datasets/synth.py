@@ -66,7 +66,7 @@ import scipy.io
 from sgcli.datasets.imageio import write_png
 from sgcli.datasets.splits import SplitDef, write_split_file
 from sgcli.errors import ConfigError
-from sgcli.grasp.rectangles import to_graspnet, wrap_angle
+from sgcli.structures.rectangles import to_graspnet, wrap_angle
 
 #: Kinect intrinsics of GraspNet-1B at 1280x720: fx, fy, cx, cy (pixels).
 KINECT_1280x720 = (631.55, 631.21, 638.43, 366.50)

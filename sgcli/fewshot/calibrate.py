@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sgcli.datasets.episodes import Episode
 from sgcli.datasets.index import InstanceIndex
 from sgcli.errors import ConfigError
 from sgcli.fewshot.ranking import prototype
 from sgcli.store.embeddings import EmbeddingStore
+from sgcli.structures.episodes import Episode
 
 
 @dataclass

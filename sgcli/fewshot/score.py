@@ -27,10 +27,11 @@ from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.fewshot.base import Embedder
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import TOP_K, prototype, rank
-from sgcli.segment import rle as rle_utils
 from sgcli.store.candidates import CandidateStore, candidates_path
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
-from sgcli.store.episodes import EpisodeResults, episodes_name, write_episodes
+from sgcli.store.episodes import episodes_name, write_episodes
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.episodes import EpisodeResults
 
 Progress = Callable[[int, int], None]
 

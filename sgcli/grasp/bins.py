@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sgcli.grasp.rectangles import wrap_angle
+from sgcli.structures.rectangles import wrap_angle
 
 FSG_ANGLE_BACKGROUND_WEIGHT = 0.2
 FSG_WIDTH_WEIGHTS = (0.1, 2, 2, 2, 2, 2, 2, 1.5, 1, 1, 1, 1, 0.8, 0.8, 0.8, 0.3)

@@ -17,8 +17,8 @@ import numpy as np
 
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.geometry import mm_to_pixels
-from sgcli.grasp.rectangles import wrap_angle
 from sgcli.grasp.targets import WorkGrid, centre_depth
+from sgcli.structures.rectangles import wrap_angle
 
 PEAK_FRACTION = 0.95
 

@@ -1,7 +1,7 @@
 """Grasp-rectangle geometry: IoU, angle difference, matching, containment, reprojection.
 
 Every rectangle is ``(x, y, theta, w, h)`` as defined in
-:mod:`sgcli.grasp.rectangles` (centre in pixels, x = column, y = row with
+:mod:`sgcli.structures.rectangles` (centre in pixels, x = column, y = row with
 image y down; ``theta`` counter-clockwise on screen; ``w`` the opening,
 ``h`` the jaw); corners always come from :func:`rectangles.to_corners`.
 IoUs, angles and camera-frame values come back as float64, pixel counts as
@@ -71,7 +71,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sgcli.grasp.rectangles import to_corners
+from sgcli.structures.rectangles import to_corners
 
 #: Margin of the strict decisions (IoU > threshold, angle < threshold) and of
 #: the boundary-inclusive containment tests, against floating-point rounding.

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sgcli.grasp import rectangles
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.geometry import pixels_to_mm
+from sgcli.structures import rectangles
 
 MAX_GRASPS_PER_OBJECT = 300
 DEPTH_SCALE_M = 0.1

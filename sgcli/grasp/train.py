@@ -32,10 +32,10 @@ from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.heads import HEADS, HeadsPreset, build_head, get_preset
-from sgcli.grasp.rectangles import wrap_angle
 from sgcli.grasp.targets import WorkGrid, grasp_targets, grasp_widths, head_inputs
-from sgcli.segment.base import soft_heatmap
 from sgcli.store.candidates import CandidateStore
+from sgcli.structures.proposals import soft_heatmap
+from sgcli.structures.rectangles import wrap_angle
 
 SCHEMA = "sgcli.heads/1"
 HEATMAP_SOURCES = ("candidate", "gt")

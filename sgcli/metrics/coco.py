@@ -18,7 +18,7 @@ import numpy as np
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from sgcli.segment import rle as rle_utils
+from sgcli.structures import rle as rle_utils
 
 
 class CocoCollector:

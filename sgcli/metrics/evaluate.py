@@ -34,9 +34,10 @@ from sgcli.grasp.train import HeadsCheckpoint
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator
-from sgcli.segment import rle as rle_utils
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import EpisodeResults, episodes_name, read_episodes
+from sgcli.store.episodes import episodes_name, read_episodes
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.episodes import EpisodeResults
 
 Progress = Callable[[int, int], None]
 

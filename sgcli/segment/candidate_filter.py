@@ -19,8 +19,8 @@ import numpy as np
 from scipy import ndimage
 
 from sgcli.errors import ConfigError
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.proposals import Proposals
 
 PLANE_FILLS = ("convex-hull", "holes")
 

@@ -80,10 +80,11 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from sgcli.datasets.records import Frame
 from sgcli.errors import ConfigError
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals, Segmentator, heatmap_shape, soft_heatmap
+from sgcli.segment.base import Segmentator
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.frame import Frame
+from sgcli.structures.proposals import Proposals, heatmap_shape, soft_heatmap
 
 #: image long side (px) at which the pixel-sized settings apply; they scale with the image
 REFERENCE_SIDE = 640

@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from sgcli.datasets.base import Dataset
-from sgcli.datasets.records import Frame
 from sgcli.errors import DataError
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals, Segmentator, heatmap_shape, soft_heatmap
+from sgcli.segment.base import Segmentator
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.frame import Frame
+from sgcli.structures.proposals import Proposals, heatmap_shape, soft_heatmap
 
 
 def _load_json(path: Path, what: str):

@@ -8,10 +8,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sgcli.datasets.base import Dataset, FrameRef
-from sgcli.segment.base import Segmentator, heatmap_shape
+from sgcli.segment.base import Segmentator
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.store.candidates import CandidateWriter, candidates_path
 from sgcli.store.ragged import shard_path, shard_slice
+from sgcli.structures.proposals import heatmap_shape
 
 Progress = Callable[[int, int], None]
 

@@ -35,7 +35,7 @@ What is not the official code's is only where the work goes:
 - survivors are processed in chunks, so memory stays bounded;
 - the binary masks that pass the filters are kept bit-packed (8 per byte)
   until NMS; only NMS's survivors are run-length encoded, by pycocotools
-  (``sgcli.segment.rle``) rather than the official Python loop, and nothing
+  (``sgcli.structures.rle``) rather than the official Python loop, and nothing
   is deep-copied (``MaskData.cat``/``filter`` copy every RLE list).
 
 The low-res heatmap of a kept mask is the sigmoid of its low-res (for SAM,
@@ -69,11 +69,12 @@ from segment_anything.utils.amg import (
 )
 from torchvision.ops.boxes import batched_nms
 
-from sgcli.datasets.records import Frame
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals, Segmentator, heatmap_shape, quantise_heatmap
+from sgcli.segment.base import Segmentator
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.frame import Frame
+from sgcli.structures.proposals import Proposals, heatmap_shape, quantise_heatmap
 
 #: the model sizes Meta released, by the width of their image encoder
 MODELS = {"vit_h": 1280, "vit_l": 1024, "vit_b": 768}

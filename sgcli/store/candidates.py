@@ -30,9 +30,9 @@ import cv2
 import numpy as np
 
 from sgcli import __version__
-from sgcli.segment.base import Proposals
 from sgcli.store.config_hash import canonical_json, config_hash
 from sgcli.store.ragged import BYTES, Column, RaggedTable, RaggedWriter, table_files
+from sgcli.structures.proposals import Proposals
 
 SCHEMA = "sgcli.candidates/1"
 

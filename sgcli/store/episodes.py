@@ -23,18 +23,17 @@ mode), ``candidates_hash``, ``embeddings_hash``, ``config`` (JSON),
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from sgcli import __version__
-from sgcli.datasets.episodes import Episode, Support
 from sgcli.errors import SgcliError
 from sgcli.store.config_hash import canonical_json
 from sgcli.store.h5writer import atomic_h5
 from sgcli.store.ragged import TEXT
+from sgcli.structures.episodes import Episode, EpisodeResults, SupportRef
 
 SCHEMA = "sgcli.episodes/1"
 
@@ -43,24 +42,6 @@ def episodes_name(split: str, fold: int | None, shots: int, seed: int, support_m
     fold_part = "" if fold is None else f"-f{fold}"
     mode_part = "" if support_mode in (None, "other-image") else f"-{support_mode}"
     return f"episodes-{split}{fold_part}-{shots}shot-s{seed}{mode_part}.h5"
-
-
-@dataclass
-class EpisodeResults:
-    """Episodes with the classifier's choice, as arrays (one row per episode)."""
-
-    episodes: list[Episode]
-    n_candidates: np.ndarray
-    chosen_row: np.ndarray
-    similarity: np.ndarray
-    top_rows: np.ndarray
-    top_similarity: np.ndarray
-    above_start: np.ndarray
-    above_rows: np.ndarray
-    attrs: dict
-
-    def above(self, i: int) -> np.ndarray:
-        return self.above_rows[self.above_start[i] : self.above_start[i + 1]]
 
 
 def write_episodes(path: Path, results: EpisodeResults) -> Path:
@@ -100,7 +81,7 @@ def read_episodes(path: Path) -> EpisodeResults:
     except OSError as exc:
         raise SgcliError(f"{path}: not a readable HDF5 file ({exc}); rerun `sgcli score`") from None
     episodes = [
-        Episode(q, int(c), tuple(Support(s.rsplit("#", 1)[0], int(s.rsplit("#", 1)[1])) for s in row))
+        Episode(q, int(c), tuple(SupportRef(s.rsplit("#", 1)[0], int(s.rsplit("#", 1)[1])) for s in row))
         for q, c, row in zip(queries, classes, supports)
     ]
     return EpisodeResults(episodes, above_start=above_start, above_rows=above_rows, attrs=attrs, **arrays)

@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 
 from sgcli.errors import SgcliError
-from sgcli.segment import rle as rle_utils
+from sgcli.structures import rle as rle_utils
 
 
 @dataclass

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from sgcli.datasets.imageio import read_label, read_rgb, write_png
-from sgcli.grasp.rectangles import format_ocid_text, to_corners
+from sgcli.structures.rectangles import format_ocid_text, to_corners
 
 SEQ_A = "ARID20/table/top/seq08"
 SEQ_B = "YCB10/table/top/cuboid/seq02"

@@ -12,7 +12,7 @@ import pytest
 
 from sgcli.datasets.graspnet import TEN_I_FOLDS, TRAIN_OBJECTS, GraspNetDataset
 from sgcli.errors import ConfigError, DataError
-from sgcli.grasp import rectangles
+from sgcli.structures import rectangles
 
 
 def arrange_real_frame(realdata: Path, root: Path, scene: int = 100) -> Path:

@@ -21,7 +21,7 @@ from sgcli.datasets.synth import (
     parse_size,
 )
 from sgcli.errors import ConfigError
-from sgcli.grasp import rectangles
+from sgcli.structures import rectangles
 
 SMALL = SynthConfig(scenes=4, frames=3, classes=8, width=160, height=120, seed=0)
 

@@ -13,12 +13,12 @@ from sgcli.errors import SgcliError
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
 from sgcli.fewshot.score import ScorePaths, run_score
 from sgcli.metrics.segmentation import mask_iou
-from sgcli.segment import rle as rle_utils
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
 from sgcli.segment.propose import run_propose
 from sgcli.store.candidates import CandidateStore
 from sgcli.store.episodes import read_episodes
+from sgcli.structures import rle as rle_utils
 
 
 class CountingEmbedder(HandcraftedEmbedder):

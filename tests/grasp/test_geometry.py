@@ -8,7 +8,7 @@ import pytest
 import shapely
 
 from sgcli.grasp import geometry as geo
-from sgcli.grasp.rectangles import to_corners, wrap_angle
+from sgcli.structures.rectangles import to_corners, wrap_angle
 
 # ------------------------------------------------------------------------------------------
 # helpers

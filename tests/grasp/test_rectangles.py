@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sgcli.errors import DataError
-from sgcli.grasp import rectangles
+from sgcli.structures import rectangles
 
 
 def random_rects(n=500, seed=0):

@@ -13,7 +13,7 @@ from pycocotools.cocoeval import COCOeval
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator, mask_iou
-from sgcli.segment import rle as rle_utils
+from sgcli.structures import rle as rle_utils
 
 
 def box(h, w, y0, y1, x0, x1):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from sgcli.errors import ConfigError
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals, heatmap_shape, soft_heatmap
 from sgcli.segment.candidate_filter import FilterConfig, fill_plane, filter_candidates
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.proposals import Proposals, heatmap_shape, soft_heatmap
 
 
 def proposals(masks: list[np.ndarray]) -> Proposals:

@@ -11,13 +11,13 @@ import scipy.io
 
 from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
-from sgcli.datasets.records import Frame
 from sgcli.datasets.synth import SynthConfig, generate_synthetic
 from sgcli.errors import ConfigError
-from sgcli.segment import rle as rle_utils
-from sgcli.segment.base import Proposals, heatmap_shape
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.segment.classic import ClassicConfig, ClassicSegmentator, fit_plane
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.frame import Frame
+from sgcli.structures.proposals import Proposals, heatmap_shape
 
 #: synthetic sets (seed, width, height), 4 scenes x 2 frames each; not the seeds tuned on
 SYNTH_SETS = ((21, 640, 480), (22, 640, 480), (23, 320, 240))

@@ -29,11 +29,8 @@ from segment_anything.modeling import (
     TwoWayTransformer,
 )
 
-from sgcli.datasets.records import Frame
 from sgcli.errors import ConfigError, DataError, SgcliError
-from sgcli.segment import rle as rle_utils
 from sgcli.segment import sam as sam_module
-from sgcli.segment.base import heatmap_shape
 from sgcli.segment.sam import (
     WIDTH_KEY,
     SamCheckpointError,
@@ -43,6 +40,9 @@ from sgcli.segment.sam import (
     load_sam,
     resolve_device,
 )
+from sgcli.structures import rle as rle_utils
+from sgcli.structures.frame import Frame
+from sgcli.structures.proposals import heatmap_shape
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 

@@ -15,7 +15,6 @@ import pytest
 
 from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.errors import SgcliError
-from sgcli.segment import rle as rle_utils
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.coco_json import CocoJsonSegmentator
 from sgcli.segment.propose import run_propose
@@ -23,6 +22,7 @@ from sgcli.store.candidates import CandidateStore
 from sgcli.store.inspect import list_caches, verify_candidates
 from sgcli.store.lock import WriterLock
 from sgcli.store.ragged import shard_path, table_files
+from sgcli.structures import rle as rle_utils
 
 
 def write_predictions(dataset: GraspNetDataset, path: Path) -> Path:

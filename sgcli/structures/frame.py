@@ -5,7 +5,7 @@ Conventions (all datasets, after reading):
 - grasp rectangles are ``(x, y, theta, w, h)``: centre, rotation in radians in
   [-pi/2, pi/2) counter-clockwise on screen (image y points down), opening
   width ``w`` along the jaw-closing direction and jaw size ``h`` across it
-  (``sgcli.grasp.rectangles`` owns every conversion);
+  (``sgcli.structures.rectangles`` owns every conversion);
 - depth in metres, float32, NaN where the sensor gave nothing;
 - instance ids are the values of the dataset's instance map (0 = background).
 """
