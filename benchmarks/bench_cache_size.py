@@ -20,7 +20,7 @@ from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.datasets.synth import SynthConfig, generate_synthetic, parse_size
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
-from sgcli.segment.propose import run_propose
+from sgcli.stages.propose import ProposeRequest, run_propose
 
 
 def stored_bytes(f: h5py.File, name: str) -> int:
@@ -39,7 +39,7 @@ def main() -> None:
         generate_synthetic(root, SynthConfig(scenes=args.scenes, frames=args.frames, width=width, height=height))
         dataset = GraspNetDataset(root)
         summary = run_propose(
-            dataset, dataset.frame_refs(), ClassicSegmentator(), FilterConfig(enabled=False), Path(tmp) / "c"
+            ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(enabled=False), Path(tmp) / "c")
         )
         with h5py.File(summary.path) as f:
             n = len(f["masks/area"])

@@ -24,11 +24,12 @@ from sgcli.datasets.synth import SynthConfig, generate_synthetic
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
 from sgcli.fewshot.ranking import prototype, rank
-from sgcli.fewshot.score import ScorePaths, run_score
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
-from sgcli.segment.propose import run_propose
+from sgcli.stages.propose import ProposeRequest, run_propose
+from sgcli.stages.score import ScoreRequest, run_score
 from sgcli.store.candidates import CandidateStore
+from sgcli.store.layout import CacheLayout
 from sgcli.structures import rle as rle_utils
 
 
@@ -42,18 +43,18 @@ def main() -> None:
         root, cache = Path(tmp) / "ds", Path(tmp) / "cache"
         generate_synthetic(root, SynthConfig(scenes=args.scenes, frames=4, classes=8, width=320, height=240))
         dataset = GraspNetDataset(root)
-        run_propose(dataset, dataset.frame_refs(), ClassicSegmentator(), FilterConfig(), cache)
+        run_propose(ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(), cache))
         embedder = HandcraftedEmbedder()
         # First run embeds every frame once; it is the one-off cost of the cache.
         start = time.perf_counter()
-        first = run_score(dataset, "10i", 0, 5, args.episodes, 0, cache, "classic", embedder)
+        first = run_score(ScoreRequest(dataset, embedder, cache, "10i", 0, 5, args.episodes, 0, "classic"))
         embed_once = time.perf_counter() - start
         start = time.perf_counter()
-        cached = run_score(dataset, "10i", 1, 5, args.episodes, 1, cache, "classic", embedder)
+        cached = run_score(ScoreRequest(dataset, embedder, cache, "10i", 1, 5, args.episodes, 1, "classic"))
         cached_seconds = time.perf_counter() - start
         assert cached.crops_embedded == 0
         episodes = split_episodes(dataset, "10i", 1, 5, args.measure, 1, cache)
-        paths = ScorePaths.of(cache, dataset, "classic", "handcrafted")
+        paths = CacheLayout.of(cache, dataset).run("classic", "handcrafted")
         start = time.perf_counter()
         with CandidateStore(paths.candidates) as store:
             for e in episodes:

@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from sgcli import viz
 from sgcli.cli import app
 from sgcli.cli.show import show
 from sgcli.datasets.registry import open_dataset
-from sgcli.fewshot.score import ScorePaths, open_candidates
+from sgcli.report import drawing as viz
 from sgcli.report import episode_details, render_episode, write_report
+from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import read_episodes
+from sgcli.store.layout import CacheLayout
 from sgcli.structures import rle as rle_utils
 
 if "show" not in [c.name for c in app.registered_commands]:  # until sgcli.cli registers it
@@ -76,7 +77,7 @@ def pipeline(tmp_path_factory):
     )
     assert result.exit_code == 0, result.output
     dataset = open_dataset("graspnet", root)
-    paths = ScorePaths.of(cache, dataset, "classic", "handcrafted")
+    paths = CacheLayout.of(cache, dataset).run("classic", "handcrafted")
     return {"tmp": tmp, "root": root, "cache": cache, "common": common, "heads": heads, "results": out,
             "dataset": dataset, "paths": paths}  # fmt: skip
 
@@ -215,7 +216,7 @@ def test_render_episode_with_heads(pipeline):
     assert details.grasp_source == "heads" and details.grasp is not None
     assert isinstance(details.row["a_sem"], bool) and "diagnosis" in " ".join(details.lines())
     rows = [
-        json.loads(line) for line in (pipeline["results"] / "episodes-10i-f0-1shot-s0.jsonl").open()
+        json.loads(line) for line in (pipeline["results"] / "episodes-10i-f0-1shot-s0+heads-cpu.jsonl").open()
     ]
     # the stored row gives the grasp evaluate counted, and the same mask IoU
     stored = episode_details(dataset, paths, rows[0])
@@ -232,7 +233,7 @@ def test_report(pipeline):
     dataset, paths = pipeline["dataset"], pipeline["paths"]
     out = pipeline["tmp"] / "report"
     page = write_report(
-        dataset, pipeline["results"] / "results-10i.json", paths, out, samples=3, failures=2, seed=0
+        dataset, pipeline["results"] / "results-10i-s0+heads-cpu.json", paths, out, samples=3, failures=2, seed=0
     )
     assert page == out / "index.html" and page.is_file()
     text = page.read_text()
@@ -253,7 +254,7 @@ def test_report(pipeline):
     sources = re.findall(r"<img src='([^']+)'", text)
     assert all(not s.startswith(("/", "http")) for s in sources)
     names = [s.rsplit("/", 1)[-1] for s in sources]
-    assert "10i-f0-1shot-s0-class-iou.png" in names and "10i-f0-1shot-s0-class-grasp.png" in names
+    assert "10i-f0-1shot-s0+heads-cpu-class-iou.png" in names and "10i-f0-1shot-s0+heads-cpu-class-grasp.png" in names
     episodes = [s for s in sources if "-ep" in s]
     assert 3 <= len(episodes) <= 5
     for source in sources:
@@ -264,7 +265,7 @@ def test_report(pipeline):
             assert image.shape[0] == 300 and image.shape[1] >= 360  # bar charts
     # the failures are the episodes with the lowest mask IoU (or a missed grasp)
     rows = [
-        json.loads(line) for line in (pipeline["results"] / "episodes-10i-f0-1shot-s0.jsonl").open()
+        json.loads(line) for line in (pipeline["results"] / "episodes-10i-f0-1shot-s0+heads-cpu.jsonl").open()
     ]
     failed = sorted(
         (r["mask_iou"], r["a_sem"], r["a_sem_gr"], i)
@@ -272,4 +273,4 @@ def test_report(pipeline):
         if r["mask_iou"] < 0.5 or not r["a_sem"] or not r["a_sem_gr"]
     )
     for *_, i in failed[:2]:
-        assert f"10i-f0-1shot-s0-ep{i:04d}.png" in names
+        assert f"10i-f0-1shot-s0+heads-cpu-ep{i:04d}.png" in names

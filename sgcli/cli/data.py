@@ -10,9 +10,10 @@ import typer
 from rich.table import Table
 
 from sgcli.cli._console import cache_dir, console, progress_bar
-from sgcli.datasets.episodes import SUPPORT_MODES, split_episodes
+from sgcli.datasets.episodes import split_episodes
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.datasets.summary import summarise
+from sgcli.structures.episodes import SUPPORT_MODES
 
 app = typer.Typer(help="Inspect datasets and sampled episodes.", no_args_is_help=True)
 
@@ -125,6 +126,6 @@ def episodes(
             str(i),
             e.query,
             str(e.class_id),
-            ", ".join(f"{s.key}#{s.instance_id}" for s in e.supports),
+            ", ".join(str(s) for s in e.supports),
         )
     console.print(table)

@@ -6,14 +6,13 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from sgcli.cli._console import cache_dir, console, progress_bar
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
-from sgcli.fewshot.score import ScorePaths
-from sgcli.metrics.evaluate import mean_over_folds, run_evaluate
 from sgcli.report import write_report
+from sgcli.report.tables import metrics_table
+from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
 
 
 def parse_ints(text: str, what: str) -> list[int]:
@@ -21,10 +20,6 @@ def parse_ints(text: str, what: str) -> list[int]:
         return [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise ConfigError(f"--{what} {text!r}: expected integers separated by commas, e.g. 1,5") from None
-
-
-def _fmt(value) -> str:
-    return "-" if value is None else f"{100 * value:.1f}"
 
 
 def evaluate(
@@ -37,6 +32,7 @@ def evaluate(
     segmentator: Annotated[str, typer.Option(help="Whose candidates.")] = "classic",
     scorer: Annotated[str, typer.Option(help="Whose episodes.")] = "handcrafted",
     support_mode: Annotated[str | None, typer.Option(help="Support mode of the episodes (default: the split's).")] = None,
+    finetune_steps: Annotated[int, typer.Option(help="Evaluate the episodes `score --finetune-steps N` wrote (0: the cached-embedding ones).")] = 0,
     iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons) or raster (GG-CNN's pixel counting).")] = "exact",
     output: Annotated[Path | None, typer.Option(help="Results folder (default: in the cache).")] = None,
     report: Annotated[Path | None, typer.Option(help="Also write an HTML report here: metrics, per-class charts, pictures of sampled and worst episodes.")] = None,
@@ -60,34 +56,17 @@ def evaluate(
     else:
         folds = parse_ints(fold, "fold")
     shot_list = parse_ints(shots, "shots")
+    request = EvaluateRequest(
+        reader, cache_dir(cache), split, tuple(folds), tuple(shot_list), seed, segmentator, scorer,
+        heads, output, iou_mode, device, support_mode, finetune_steps,
+    )  # fmt: skip
     with progress_bar("evaluate") as progress:
-        runs, out_dir = run_evaluate(
-            reader, split, folds, shot_list, seed, cache_dir(cache), segmentator, scorer, heads, output,
-            iou_mode, device, support_mode, progress,
-        )  # fmt: skip
-    table = Table(title=f"{dataset} {split}: {segmentator} + {scorer} (%, seed {seed})")
-    columns = ["fold", "shots", "episodes", "mIoU", "FB-IoU", "AP", "AP50", "AR1", "A_sem", "A_semGR"]
-    if any(r.present_precision is not None for r in runs):
-        columns += ["present P", "present R"]
-    for c in columns:
-        table.add_column(c, justify="right")
-    for r in runs:
-        cells = ["" if r.fold is None else str(r.fold), str(r.shots), str(r.episodes)]
-        cells += [_fmt(v) for v in (r.miou, r.fb_iou, r.ap, r.ap50, r.ar1, r.a_sem, r.a_sem_gr)]
-        if len(columns) > 10:
-            cells += [_fmt(r.present_precision), _fmt(r.present_recall)]
-        table.add_row(*cells)
-    if len(folds) > 1:
-        for k in shot_list:
-            group = [r for r in runs if r.shots == k]
-            means = mean_over_folds(group)[str(k)]
-            cells = ["mean", str(k), str(sum(r.episodes for r in group))]
-            cells += [_fmt(means.get(m)) for m in ("miou", "fb_iou", "ap", "ap50", "ar1", "a_sem", "a_sem_gr")]
-            table.add_row(*cells + [""] * (len(columns) - len(cells)), style="bold")
+        runs, results_json = run_evaluate(request, progress)
+    title = f"{dataset} {split}: {segmentator} + {scorer} (%, seed {seed})"
+    table = metrics_table([r.to_json() for r in runs], title).to_rich()
     console.print(table)
-    console.print(f"results, Markdown table, per-episode files and COCO json in {out_dir}")
+    console.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)")
     if report is not None:
-        paths = ScorePaths.of(cache_dir(cache), reader, segmentator, scorer)
         with progress_bar("report") as progress:
-            page = write_report(reader, out_dir / f"results-{split}.json", paths, report, seed=seed, progress=progress)
+            page = write_report(reader, results_json, request.run, report, seed=seed, progress=progress)
         console.print(f"report: {page}")

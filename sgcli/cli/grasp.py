@@ -66,8 +66,8 @@ def grasp(
     os.replace(tmp, out)
     if overlay is not None:
         from sgcli.datasets.imageio import write_png
+        from sgcli.report.drawing import grasp_overlay
         from sgcli.structures import rle as rle_utils
-        from sgcli.viz import grasp_overlay
 
         mask = rle_utils.decode_one(result.mask_rle) if result.mask_rle is not None else None
         write_png(overlay, grasp_overlay(image, mask, result.grasp_px))

@@ -10,8 +10,8 @@ import typer
 from sgcli.cli._console import cache_dir, console, progress_bar
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.segment.candidate_filter import PLANE_FILLS, FilterConfig
-from sgcli.segment.propose import run_propose
 from sgcli.segment.registry import SEGMENTATORS, build_segmentator
+from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.store.ragged import parse_shard
 
 SAM = "SAM options"
@@ -50,7 +50,6 @@ def propose(
     shard_kn = parse_shard(shard) if shard is not None else None
     filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter)
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
-    refs = reader.frame_refs(split, fold)
     backend = build_segmentator(
         segmentator,
         reader,
@@ -67,7 +66,8 @@ def propose(
         images_json=images_json,
     )
     with progress_bar(f"propose {segmentator}") as progress:
-        summary = run_propose(reader, refs, backend, filter_config, cache_dir(cache), shard_kn, limit, force, progress)
+        request = ProposeRequest(reader, backend, filter_config, cache_dir(cache), split, fold, shard_kn, limit, force)
+        summary = run_propose(request, progress)
     per_frame = summary.candidates / summary.frames_new if summary.frames_new else 0.0
     console.print(
         f"{summary.path}: {summary.frames} frames ({summary.frames_new} new), "

@@ -8,14 +8,14 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import cache_dir, console, progress_bar
-from sgcli.datasets.episodes import SUPPORT_MODES
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import CropConfig
 from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.registry import EMBEDDERS, build_embedder
-from sgcli.fewshot.score import run_calibration, run_score
 from sgcli.segment.registry import SEGMENTATORS
+from sgcli.stages.score import ScoreRequest, run_calibration, run_score
+from sgcli.structures.episodes import SUPPORT_MODES
 
 MODEL = "Scorer options"
 
@@ -55,12 +55,14 @@ def score(
     embedder = build_embedder(
         scorer, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
     )
+    request = ScoreRequest(
+        reader, embedder, cache_dir(cache), split, fold, shots, episodes, seed, segmentator,
+        CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
+        force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
+    )  # fmt: skip
     if calibrate:
         with progress_bar(f"embed {scorer}") as progress:
-            result = run_calibration(
-                reader, split, fold, shots, episodes, seed, cache_dir(cache), segmentator, embedder,
-                CropConfig(margin=crop_margin), support_mode, min_area, force, progress,
-            )  # fmt: skip
+            result = run_calibration(request, progress)
         console.print(
             f"threshold {result.threshold:.4f}: 'target present' precision {result.precision:.3f}, "
             f"recall {result.recall:.3f}, F1 {result.f1:.3f} on {result.positives} episodes with the target "
@@ -68,24 +70,7 @@ def score(
         )
         return
     with progress_bar(f"embed {scorer}") as progress:
-        summary = run_score(
-            reader,
-            split,
-            fold,
-            shots,
-            episodes,
-            seed,
-            cache_dir(cache),
-            segmentator,
-            embedder,
-            CropConfig(margin=crop_margin),
-            support_mode,
-            min_area,
-            threshold if multi_instance else None,
-            force,
-            progress,
-            FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
-        )
+        summary = run_score(request, progress)
     console.print(
         f"{summary.episodes_path}: {summary.episodes} episodes ({summary.chosen_rate:.0%} with a candidate); "
         f"embedded {summary.crops_embedded} crops of {summary.frames_embedded} frames in {summary.embed_seconds:.1f} s, "

@@ -11,17 +11,18 @@ import typer
 from sgcli.cli._console import cache_dir, console
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError, SgcliError
-from sgcli.fewshot.score import ScorePaths
 from sgcli.report import episode_details, episode_row, save_image
-from sgcli.store.episodes import episodes_name, read_episodes
+from sgcli.store.episodes import read_episodes
+from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 
 
-def _evaluated_row(results_dir: Path, episodes_file: Path, i: int, row: dict) -> dict | None:
-    """Row ``i`` of the per-episode file ``evaluate`` wrote for this episodes file, if it is there."""
-    tag = episodes_file.stem.removeprefix("episodes-")
-    path = results_dir / f"episodes-{tag}.jsonl"
-    if not path.is_file():
+def _evaluated_row(run: RunLayout, key: EpisodesKey, results: Path | None, i: int, row: dict) -> dict | None:
+    """Row ``i`` of the newest per-episode file ``evaluate`` wrote for this episodes file, if any."""
+    found = run.evaluated_rows(key, results)
+    with_heads = [f for f in found if f[0].heads is not None]  # those hold the grasps
+    if not found:
         return None
+    path = (with_heads or found)[0][1]
     try:
         lines = path.read_text().splitlines()
         found = json.loads(lines[i]) if i < len(lines) else None
@@ -64,6 +65,9 @@ def show(
     support_mode: Annotated[
         str | None, typer.Option(help="Support mode of the episodes (default: the split's).")
     ] = None,
+    finetune_steps: Annotated[
+        int, typer.Option(help="Show the episodes `score --finetune-steps N` wrote.")
+    ] = 0,
     scale: Annotated[
         float | None,
         typer.Option(
@@ -89,9 +93,10 @@ def show(
     reader = open_dataset(
         dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
     )
-    paths = ScorePaths.of(cache_dir(cache), reader, segmentator, scorer)
+    paths = CacheLayout.of(cache_dir(cache), reader).run(segmentator, scorer)
     mode = support_mode or reader.episode_protocol(split).support_mode
-    episodes_file = paths.folder / episodes_name(split, fold, shots, seed, mode)
+    key = EpisodesKey(split, fold, shots, seed, mode, finetune_steps)
+    episodes_file = paths.episodes(key)
     scored = read_episodes(episodes_file)
     if scored.attrs.get("dataset") not in (None, reader.name):
         raise SgcliError(
@@ -105,7 +110,7 @@ def show(
         )
     row = episode_row(scored, episode)
     if heads is None:
-        evaluated = _evaluated_row(results or paths.folder / "results", episodes_file, episode, row)
+        evaluated = _evaluated_row(paths, key, results, episode, row)
         if evaluated is not None:
             row.update({k: evaluated[k] for k in ("grasp", "a_sem", "a_sem_gr") if k in evaluated})
     details = episode_details(reader, paths, row, heads, device, seed=seed)

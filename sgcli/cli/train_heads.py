@@ -8,18 +8,10 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import cache_dir, console, progress_bar
-from sgcli.datasets.index import build_index
 from sgcli.datasets.registry import open_dataset, resolve_root
-from sgcli.errors import SgcliError
-from sgcli.fewshot.score import ScorePaths, open_candidates
 from sgcli.grasp.heads import HEADS, PRESETS
-from sgcli.grasp.train import HEATMAP_SOURCES, samples_from_episodes, train_heads
-from sgcli.store.episodes import episodes_name, read_episodes
-
-
-def heads_path(paths: ScorePaths, preset: str, heatmap: str) -> Path:
-    suffix = "" if heatmap == "candidate" else f"-{heatmap}"
-    return paths.folder / f"heads-{preset}{suffix}.pt"
+from sgcli.grasp.train import HEATMAP_SOURCES
+from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
 
 
 def train_heads_command(
@@ -44,16 +36,12 @@ def train_heads_command(
 ) -> None:
     """Train the three UNet heads on depth + the chosen candidate's heatmap (never runs a segmentator)."""
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
-    paths = ScorePaths.of(cache_dir(cache), reader, segmentator, scorer)
-    episodes_path = paths.folder / episodes_name(split, None, shots, seed, reader.episode_protocol(split).support_mode)
-    results = read_episodes(episodes_path)
-    if results.attrs.get("dataset") != reader.name:
-        raise SgcliError(f"{episodes_path}: episodes of {results.attrs.get('dataset')!r}, not {reader.name}; pass the right --cache")
-    index = build_index(reader, reader.frame_refs(split), cache_dir(cache))
-    samples = samples_from_episodes(results, heatmap, index)
-    out = out or heads_path(paths, preset, heatmap)
     chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
-    with progress_bar("train") as bar, open_candidates(paths.candidates) as candidates:
+    request = TrainHeadsRequest(
+        reader, cache_dir(cache), split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
+        scorer, out, batch_size, lr, device,
+    )  # fmt: skip
+    with progress_bar("train") as bar:
         # One bar over every head and epoch (a resumed run starts part-way along it).
         head_index = {h: i for i, h in enumerate(chosen)}
 
@@ -61,11 +49,10 @@ def train_heads_command(
             done = (head_index[head] * epochs + epoch) * steps + step
             bar(done, len(chosen) * epochs * steps, f"{head} epoch {epoch + 1}/{epochs} loss {loss:.4f}")
 
-        checkpoint = train_heads(
-            reader, samples, candidates, out, preset, epochs, chosen, heatmap, device, seed, batch_size, lr, progress
-        )
+        summary = run_train_heads(request, progress)
+    checkpoint = summary.checkpoint
     for head in chosen:
         losses = checkpoint.losses.get(head, [])
         trend = f"{losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch run"
         console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}")
-    console.print(f"{out}: {len(samples)} samples, preset {preset}, heatmap {heatmap}")
+    console.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}")

@@ -92,6 +92,12 @@ class Dataset(ABC):
     folded_splits: dict[str, int] = {}
     #: cameras the dataset was recorded with (``--camera``); empty when there is one
     cameras: tuple[str, ...] = ()
+    #: the camera this reader reads (one of ``cameras``), None for a one-camera dataset;
+    #: part of every cache name
+    camera: str | None = None
+    #: (upper edge of the last grasp-width bin, unit): the labels decide the unit, metric
+    #: widths in mm where depth and intrinsics give them (GraspNet), pixels otherwise (OCID)
+    grasp_width_range: tuple[float, str] = (150.0, "mm")
 
     def __init__(self, root: Path) -> None:
         self.root = Path(root)

@@ -31,9 +31,8 @@ import numpy as np
 from sgcli.datasets.base import Dataset, EpisodeProtocol
 from sgcli.datasets.index import InstanceIndex, Progress, build_index
 from sgcli.errors import ConfigError
-from sgcli.structures.episodes import Episode, SupportRef
-
-SUPPORT_MODES = ("other-image", "same-image")
+from sgcli.structures.episodes import SUPPORT_MODES, Episode
+from sgcli.structures.supports import SupportRef
 
 
 def sample_episodes(
@@ -172,3 +171,21 @@ def split_episodes(
         k: v for k, v in (("support_mode", support_mode), ("min_area", min_area)) if v is not None
     }
     return sample_episodes(index, spec.classes, shots, n, seed, replace(protocol, **changes))
+
+
+def negative_episodes(episodes: list[Episode], index: InstanceIndex, seed: int) -> list[Episode]:
+    """For each episode, the same supports with a query frame that lacks the class."""
+    classes_of = [set() for _ in index.keys]
+    for f, c in zip(index.frame_row, index.class_id):
+        classes_of[f].add(int(c))
+    rng = np.random.default_rng([seed, 1])
+    pools = {
+        c: [k for k, classes in zip(index.keys, classes_of) if c not in classes]
+        for c in sorted({e.class_id for e in episodes})
+    }
+    negatives = []
+    for e in episodes:
+        pool = pools[e.class_id]
+        if pool:
+            negatives.append(Episode(pool[int(rng.integers(len(pool)))], e.class_id, e.supports))
+    return negatives

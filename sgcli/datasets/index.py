@@ -24,7 +24,8 @@ import h5py
 import numpy as np
 
 from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo
-from sgcli.store.h5writer import atomic_h5
+from sgcli.store.atomic import atomic_h5
+from sgcli.store.layout import CacheLayout
 
 SCHEMA = "sgcli.index/1"
 Progress = Callable[[int, int], None]
@@ -87,12 +88,6 @@ class InstanceIndex:
         return out
 
 
-def index_path(cache_dir: Path, dataset: Dataset) -> Path:
-    camera = getattr(dataset, "camera", None)
-    name = dataset.name if camera is None else f"{dataset.name}-{camera}"
-    return Path(cache_dir) / "index" / f"{name}.h5"
-
-
 def _read(path: Path, root: str) -> dict[str, IndexedFrame]:
     """Frames of a cached index; none if it is missing or was built for another root."""
     if not path.is_file():
@@ -148,7 +143,7 @@ def build_index(
     Label images are decoded in a thread pool (OpenCV releases the GIL). With
     ``cache_dir`` None nothing is cached.
     """
-    path = index_path(cache_dir, dataset) if cache_dir is not None else None
+    path = CacheLayout.of(cache_dir, dataset).index() if cache_dir is not None else None
     frames = _read(path, str(dataset.root.resolve())) if path is not None else {}
     missing = [r for r in refs if r.key not in frames]
     if missing:

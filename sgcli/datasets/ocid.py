@@ -172,6 +172,7 @@ class OcidDataset(Dataset):
     name = "ocid"
     split_names: tuple[str, ...] = tuple(BUILTIN_SPLITS)
     folded_splits: dict[str, int] = {}
+    grasp_width_range = (90.0, "px")  # OCID-grasp's rectangles are in pixels (no metric depth scale)
 
     def __init__(self, root: Path, split_file: Path | None = None) -> None:
         super().__init__(root)

@@ -5,7 +5,7 @@ the scene. With an absolute cosine threshold T, every candidate at or above T
 is returned and "absent" is answered when none is. T is picked on episodes of
 a held-out split: each sampled (positive) episode is paired with a negative
 one, the same supports against a query frame of the split that does not show
-the class (seeded). "Present" is predicted when the best candidate reaches T;
+the class (seeded; ``sgcli.datasets.episodes.negative_episodes``). "Present" is predicted when the best candidate reaches T;
 T maximises the F1 score of that decision, and its precision and recall are
 reported.
 """
@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sgcli.datasets.index import InstanceIndex
 from sgcli.errors import ConfigError
 from sgcli.fewshot.ranking import prototype
 from sgcli.store.embeddings import EmbeddingStore
@@ -31,24 +30,6 @@ class Calibration:
     f1: float
     positives: int
     negatives: int
-
-
-def negative_episodes(episodes: list[Episode], index: InstanceIndex, seed: int) -> list[Episode]:
-    """For each episode, the same supports with a query frame that lacks the class."""
-    classes_of = [set() for _ in index.keys]
-    for f, c in zip(index.frame_row, index.class_id):
-        classes_of[f].add(int(c))
-    rng = np.random.default_rng([seed, 1])
-    pools = {
-        c: [k for k, classes in zip(index.keys, classes_of) if c not in classes]
-        for c in sorted({e.class_id for e in episodes})
-    }
-    negatives = []
-    for e in episodes:
-        pool = pools[e.class_id]
-        if pool:
-            negatives.append(Episode(pool[int(rng.integers(len(pool)))], e.class_id, e.supports))
-    return negatives
 
 
 def best_similarity(episodes: list[Episode], embeddings: EmbeddingStore) -> np.ndarray:

@@ -32,8 +32,10 @@ class Bins:
     width_unit: str = "mm"  # "mm" (GraspNet, metric) or "px" (OCID)
 
     @classmethod
-    def for_dataset(cls, dataset: str) -> Bins:
-        return cls(width_max=90.0, width_unit="px") if dataset == "ocid" else cls()
+    def for_widths(cls, width_range: tuple[float, str]) -> Bins:
+        """The default bins over a dataset's ``grasp_width_range`` (upper edge, unit)."""
+        width_max, unit = width_range
+        return cls(width_max=float(width_max), width_unit=unit)
 
     def to_json(self) -> dict:
         return asdict(self)

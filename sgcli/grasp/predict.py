@@ -12,10 +12,10 @@ import numpy as np
 import torch
 
 from sgcli.device import resolve_device
+from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import DecodedGrasp, decode_grasp
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.targets import WorkGrid, head_inputs
-from sgcli.grasp.train import HeadsCheckpoint
 
 
 class GraspPredictor:

@@ -16,9 +16,8 @@ exact. A checkpoint is written after every epoch and training resumes from it.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -26,18 +25,17 @@ import numpy as np
 import torch
 from torch import nn
 
-from sgcli import __version__
-from sgcli.datasets.base import Dataset
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
-from sgcli.grasp.heads import HEADS, HeadsPreset, build_head, get_preset
+from sgcli.grasp.checkpoint import HeadsCheckpoint
+from sgcli.grasp.heads import HEADS, get_preset
 from sgcli.grasp.targets import WorkGrid, grasp_targets, grasp_widths, head_inputs
 from sgcli.store.candidates import CandidateStore
+from sgcli.structures.frame import FrameSource
 from sgcli.structures.proposals import soft_heatmap
 from sgcli.structures.rectangles import wrap_angle
 
-SCHEMA = "sgcli.heads/1"
 HEATMAP_SOURCES = ("candidate", "gt")
 #: progress(head, epoch, step, steps_per_epoch, loss)
 TrainProgress = Callable[[str, int, int, int, float], None]
@@ -57,7 +55,7 @@ class HeadsData(torch.utils.data.Dataset):
 
     def __init__(
         self,
-        dataset: Dataset,
+        dataset: FrameSource,
         samples: list[Sample],
         candidates: CandidateStore | None,
         bins: Bins,
@@ -144,77 +142,8 @@ def augment(depth: np.ndarray, heat: np.ndarray, rects: np.ndarray, rng: np.rand
     return np.ascontiguousarray(moved_depth), np.ascontiguousarray(moved_heat), rects[inside]
 
 
-@dataclass
-class HeadsCheckpoint:
-    """What ``heads.pt`` holds."""
-
-    preset: HeadsPreset
-    bins: Bins
-    dataset: str
-    heatmap: str
-    state: dict[str, dict] = field(default_factory=dict)  # head -> state dict
-    optimizer: dict[str, dict] = field(default_factory=dict)
-    epochs: dict[str, int] = field(default_factory=dict)
-    losses: dict[str, list[float]] = field(default_factory=dict)  # mean loss per epoch
-
-    def n_classes(self, head: str) -> int:
-        return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
-
-    def model(self, head: str) -> nn.Module:
-        net = build_head(head, self.preset, self.n_classes(head))
-        if head in self.state:
-            net.load_state_dict(self.state[head])
-        return net
-
-    def save(self, path: Path) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(
-            {
-                "schema": SCHEMA,
-                "version": __version__,
-                "preset": self.preset.to_json(),
-                "bins": self.bins.to_json(),
-                "dataset": self.dataset,
-                "heatmap": self.heatmap,
-                "state": self.state,
-                "optimizer": self.optimizer,
-                "epochs": self.epochs,
-                "losses": self.losses,
-            },
-            tmp,
-        )
-        os.replace(tmp, path)
-
-    @classmethod
-    def load(cls, path: Path) -> HeadsCheckpoint:
-        path = Path(path)
-        if not path.is_file():
-            raise SgcliError(f"{path}: heads checkpoint not found; train one with `sgcli train-heads` or pass --heads")
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises many types for foreign files
-            raise SgcliError(f"{path}: not a readable heads checkpoint ({str(exc).splitlines()[0][:120]})") from None
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            raise SgcliError(f"{path}: not an sgcli heads checkpoint (no {SCHEMA} schema); train one with `sgcli train-heads`")
-        preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
-        return cls(
-            preset,
-            Bins(**data["bins"]),
-            data["dataset"],
-            data["heatmap"],
-            data["state"],
-            data.get("optimizer", {}),
-            data.get("epochs", {}),
-            data.get("losses", {}),
-        )
-
-
-
-
 def train_heads(
-    dataset: Dataset,
+    dataset: FrameSource,
     samples: list[Sample],
     candidates: CandidateStore | None,
     out: Path,
@@ -227,10 +156,16 @@ def train_heads(
     batch_size: int | None = None,
     lr: float | None = None,
     progress: TrainProgress | None = None,
+    *,
+    bins: Bins,
+    dataset_name: str,
 ) -> HeadsCheckpoint:
-    """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch."""
+    """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
+
+    ``dataset`` gives the frames (``load(key)``), ``bins`` the angle and width classes (the
+    dataset's width range), ``dataset_name`` is recorded in the checkpoint.
+    """
     preset = get_preset(preset_name)
-    bins = Bins.for_dataset(dataset.name)
     unknown = set(heads) - set(HEADS)
     if unknown:
         raise ConfigError(f"unknown head(s) {sorted(unknown)}; choose from {', '.join(HEADS)}")
@@ -245,10 +180,10 @@ def train_heads(
                 f"{out}: a checkpoint of preset {checkpoint.preset.name!r} with {checkpoint.bins.width_unit} width bins; "
                 f"training {preset.name!r} would mix them: pass another --out or the same --preset"
             )
-        if checkpoint.dataset != dataset.name or checkpoint.heatmap != heatmap:
+        if checkpoint.dataset != dataset_name or checkpoint.heatmap != heatmap:
             raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
     else:
-        checkpoint = HeadsCheckpoint(preset, bins, dataset.name, heatmap)
+        checkpoint = HeadsCheckpoint(preset, bins, dataset_name, heatmap)
     torch_device = resolve_device(device)
     data = HeadsData(dataset, samples, candidates if heatmap == "candidate" else None, bins, preset.long_side, True, seed)
     weights = {
@@ -293,30 +228,3 @@ def train_heads(
             checkpoint.losses.setdefault(head, []).append(total / max(count, 1))
             checkpoint.save(out)
     return checkpoint
-
-
-def samples_from_episodes(episodes, heatmap: str, index) -> list[Sample]:
-    """Training samples of an episodes file; refuses a split whose target classes have no grasps.
-
-    Args:
-        episodes: ``EpisodeResults`` of the train split.
-        heatmap: ``candidate`` (the chosen candidate's cached heatmap) or ``gt``.
-        index: the split's ``InstanceIndex`` (grasp counts per instance).
-    """
-    grasps = {}
-    for f, c, g in zip(index.frame_row, index.class_id, index.n_grasps):
-        key = (index.keys[f], int(c))
-        grasps[key] = grasps.get(key, 0) + int(g)
-    samples = []
-    for e, row in zip(episodes.episodes, episodes.chosen_row):
-        if heatmap == "candidate" and row < 0:
-            continue  # the classifier had nothing to choose: no heatmap to learn from
-        samples.append(Sample(e.query, e.class_id, int(row) if heatmap == "candidate" else -1))
-    if not samples:
-        raise DataError("no training sample: no episode of the split has a chosen candidate")
-    if sum(grasps.get((s.key, s.class_id), 0) for s in samples) == 0:
-        raise DataError(
-            "the training split has no grasps on its target objects (GraspNet rect labels missing?); "
-            "download them or train on another split"
-        )
-    return samples

@@ -18,6 +18,7 @@ import numpy as np
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from sgcli.store.atomic import atomic_write_text
 from sgcli.structures import rle as rle_utils
 
 
@@ -65,10 +66,9 @@ class CocoCollector:
 
     def write(self, folder: Path) -> tuple[Path, Path]:
         folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
         gt, dt = folder / "coco_gt.json", folder / "coco_results.json"
-        gt.write_text(json.dumps(self.ground_truth()))
-        dt.write_text(json.dumps(self.results))
+        atomic_write_text(gt, json.dumps(self.ground_truth()))
+        atomic_write_text(dt, json.dumps(self.results))
         return gt, dt
 
 

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from sgcli import __version__
+from sgcli.errors import SgcliError
 from sgcli.store.config_hash import canonical_json, config_hash
 from sgcli.store.ragged import BYTES, Column, RaggedTable, RaggedWriter, table_files
 from sgcli.structures.proposals import Proposals
@@ -51,11 +52,6 @@ def candidate_columns(heatmap_shape: tuple[int, int]) -> list[Column]:
         Column("masks/point", np.float32, (2,)),
         Column("heatmaps", np.uint8, tuple(heatmap_shape), compress=True),
     ]
-
-
-def candidates_path(cache_dir: Path, dataset: str, camera: str | None, segmentator: str) -> Path:
-    folder = dataset if camera is None else f"{dataset}-{camera}"
-    return Path(cache_dir) / folder / f"candidates-{segmentator}.h5"
 
 
 class CandidateWriter:
@@ -176,3 +172,15 @@ class CandidateStore:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def open_candidates(path: Path) -> CandidateStore:
+    """A complete candidates file (or shard set), for the stages after ``propose``."""
+    try:
+        store = CandidateStore(path)
+    except SgcliError as exc:
+        raise SgcliError(f"{exc}; `sgcli propose` writes it") from None
+    if not store.complete:
+        store.close()
+        raise SgcliError(f"{path}: incomplete candidates file; rerun `sgcli propose` to finish it")
+    return store

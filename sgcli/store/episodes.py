@@ -30,10 +30,11 @@ import numpy as np
 
 from sgcli import __version__
 from sgcli.errors import SgcliError
+from sgcli.store.atomic import atomic_h5
 from sgcli.store.config_hash import canonical_json
-from sgcli.store.h5writer import atomic_h5
 from sgcli.store.ragged import TEXT
-from sgcli.structures.episodes import Episode, EpisodeResults, SupportRef
+from sgcli.structures.episodes import Episode, EpisodeResults
+from sgcli.structures.supports import SupportRef
 
 SCHEMA = "sgcli.episodes/1"
 
@@ -54,7 +55,7 @@ def write_episodes(path: Path, results: EpisodeResults) -> Path:
         f.create_dataset("query", data=np.array([e.query for e in results.episodes], dtype=object), dtype=TEXT)
         f.create_dataset("class_id", data=np.array([e.class_id for e in results.episodes], np.int32))
         supports = np.array(
-            [[f"{s.key}#{s.instance_id}" for s in e.supports] for e in results.episodes], dtype=object
+            [[str(s) for s in e.supports] for e in results.episodes], dtype=object
         ).reshape(len(results.episodes), shots)
         f.create_dataset("support_keys", data=supports, dtype=TEXT)
         for name in ("n_candidates", "chosen_row", "similarity", "top_rows", "top_similarity"):
@@ -81,7 +82,7 @@ def read_episodes(path: Path) -> EpisodeResults:
     except OSError as exc:
         raise SgcliError(f"{path}: not a readable HDF5 file ({exc}); rerun `sgcli score`") from None
     episodes = [
-        Episode(q, int(c), tuple(SupportRef(s.rsplit("#", 1)[0], int(s.rsplit("#", 1)[1])) for s in row))
+        Episode(q, int(c), tuple(SupportRef.parse(s) for s in row))
         for q, c, row in zip(queries, classes, supports)
     ]
     return EpisodeResults(episodes, above_start=above_start, above_rows=above_rows, attrs=attrs, **arrays)

@@ -17,7 +17,7 @@ datasets whether or not the run was interrupted: the chunk boundaries do not
 show in the concatenation. Adding frames to a finished file moves it into the
 partial folder as its first chunk.
 
-All writing goes through this module and ``h5writer``; the schema of each
+All writing goes through this module and ``atomic``; the schema of each
 cache (which datasets, which attrs) lives with the module that owns it.
 """
 
@@ -35,8 +35,8 @@ import h5py
 import numpy as np
 
 from sgcli.errors import SgcliError
+from sgcli.store.atomic import atomic_h5, partial_path
 from sgcli.store.config_hash import describe_difference
-from sgcli.store.h5writer import atomic_h5, partial_path
 from sgcli.store.lock import WriterLock
 
 TEXT = h5py.string_dtype()

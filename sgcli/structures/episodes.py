@@ -14,6 +14,11 @@ import numpy as np
 
 from sgcli.structures.supports import SupportRef
 
+#: where an episode's supports come from: another frame (PFENet's, the default) or the query
+#: itself (GSMR-CNN's OCID protocol)
+SUPPORT_MODES = ("other-image", "same-image")
+DEFAULT_SUPPORT_MODE = "other-image"
+
 
 @dataclass(frozen=True)
 class Episode:

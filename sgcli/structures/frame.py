@@ -13,6 +13,7 @@ Conventions (all datasets, after reading):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -105,3 +106,9 @@ class Frame:
         """(H, W) bool mask of every instance of a class (the semantic mask)."""
         ids = [i for i, c in self.instance_classes.items() if c == class_id]
         return np.isin(self.instances, ids)
+
+
+class FrameSource(Protocol):
+    """Anything that reads frames by key: a dataset reader (``sgcli.datasets.base.Dataset``)."""
+
+    def load(self, key: str) -> Frame: ...

@@ -28,7 +28,9 @@ class SupportRef:
     @classmethod
     def parse(cls, text: str) -> SupportRef:
         """``frame_key#instance_id`` -> SupportRef."""
-        key, instance = text.rsplit("#", 1)
+        key, _, instance = str(text).rpartition("#")
+        if not key or not instance.isdigit():
+            raise DataError(f"support {text!r}: expected 'frame_key#instance_id'")
         return cls(key, int(instance))
 
 

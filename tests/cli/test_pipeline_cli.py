@@ -47,8 +47,8 @@ def test_demo_pipeline(tmp_path):
     assert images and all((report / src).is_file() for src in images)
     for word in ("mIoU", "FB-IoU", "A_sem", "A_semGR"):
         assert word in result.output
-    summary = json.loads((out / "results-10i.json").read_text())
-    assert "fold" in (out / "results-10i.md").read_text()
+    summary = json.loads((out / "results-10i-s0+heads-cpu.json").read_text())
+    assert "fold" in (out / "results-10i-s0+heads-cpu.md").read_text()
     for run in summary["runs"]:
         rows = [json.loads(line) for line in open(run["episodes_file"])]
         assert len(rows) == run["episodes"] == 12
@@ -71,7 +71,7 @@ def test_demo_pipeline(tmp_path):
     assert invoke(*args).exit_code == 0
     result = invoke("evaluate", "graspnet", *common, "--split", "seen", "--output", out)
     assert result.exit_code == 0 and "present P" in result.output, result.output
-    (run,) = json.loads((out / "results-seen.json").read_text())["runs"]
+    (run,) = json.loads((out / "results-seen-s0.json").read_text())["runs"]
     assert run["extra"]["negative_episodes"] > 0
     rows = [json.loads(line) for line in open(run["episodes_file"])]
     assert run["present_recall"] == np.mean([r["similarity"] is not None and r["similarity"] >= 0.9 for r in rows])

@@ -11,11 +11,11 @@ from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import masked_crops
 from sgcli.fewshot.finetune import FinetuneConfig, finetuned
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
-from sgcli.fewshot.score import run_score
 from sgcli.fewshot.vit import PmfEmbedder, VitConfig, build_vit
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
-from sgcli.segment.propose import run_propose
+from sgcli.stages.propose import ProposeRequest, run_propose
+from sgcli.stages.score import ScoreRequest, run_score
 from sgcli.store.episodes import read_episodes
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -42,13 +42,13 @@ def test_loss_falls_and_the_original_is_untouched(synth_root, embedder):
 
 def test_score_with_finetuning(synth_root, embedder, tmp_path):
     dataset = GraspNetDataset(synth_root)
-    run_propose(dataset, dataset.frame_refs()[:9], ClassicSegmentator(), FilterConfig(), tmp_path)
-    kwargs = dict(split="train", fold=None, shots=1, n_episodes=3, seed=0, cache_dir=tmp_path, segmentator="classic")
-    plain = run_score(dataset, embedder=embedder, **kwargs)
-    tuned = run_score(dataset, embedder=embedder, finetune=FinetuneConfig(steps=2, lr=1e-4), **kwargs)
+    run_propose(ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(), tmp_path, limit=9))
+    kwargs = dict(cache=tmp_path, split="train", fold=None, shots=1, episodes=3, seed=0, segmentator="classic")
+    plain = run_score(ScoreRequest(dataset, embedder, **kwargs))
+    tuned = run_score(ScoreRequest(dataset, embedder, finetune=FinetuneConfig(steps=2, lr=1e-4), **kwargs))
     assert tuned.episodes_path.name.endswith("-ft2.h5") and plain.episodes_path != tuned.episodes_path
     a, b = read_episodes(plain.episodes_path), read_episodes(tuned.episodes_path)
     assert [e.query for e in a.episodes] == [e.query for e in b.episodes]
     assert not np.allclose(a.similarity, b.similarity)
     with pytest.raises(ConfigError, match="ViT scorer"):
-        run_score(dataset, embedder=HandcraftedEmbedder(), finetune=FinetuneConfig(steps=1), **kwargs)
+        run_score(ScoreRequest(dataset, HandcraftedEmbedder(), finetune=FinetuneConfig(steps=1), **kwargs))

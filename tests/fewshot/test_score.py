@@ -11,13 +11,14 @@ import pytest
 from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.errors import SgcliError
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
-from sgcli.fewshot.score import ScorePaths, run_score
 from sgcli.metrics.segmentation import mask_iou
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
-from sgcli.segment.propose import run_propose
+from sgcli.stages.propose import ProposeRequest, run_propose
+from sgcli.stages.score import ScoreRequest, run_score
 from sgcli.store.candidates import CandidateStore
 from sgcli.store.episodes import read_episodes
+from sgcli.store.layout import CacheLayout
 from sgcli.structures import rle as rle_utils
 
 
@@ -35,14 +36,14 @@ class CountingEmbedder(HandcraftedEmbedder):
 def proposed(synth_root, tmp_path_factory):
     cache = tmp_path_factory.mktemp("cache")
     dataset = GraspNetDataset(synth_root)
-    run_propose(dataset, dataset.frame_refs(), ClassicSegmentator(), FilterConfig(), cache)
+    run_propose(ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(), cache))
     return dataset, cache
 
 
 def correct_rate(dataset, cache, episodes_path):
     """Share of episodes whose chosen mask has IoU >= 0.5 with the class mask, and the chance level."""
     results = read_episodes(episodes_path)
-    paths = ScorePaths.of(cache, dataset, "classic", "handcrafted")
+    paths = CacheLayout.of(cache, dataset).run("classic", "handcrafted")
     hits, chance = [], []
     with CandidateStore(paths.candidates) as store:
         for e, row in zip(results.episodes, results.chosen_row):
@@ -60,7 +61,7 @@ def correct_rate(dataset, cache, episodes_path):
 @pytest.mark.parametrize("split,fold,shots", [("10i", 0, 1), ("seen", None, 5), ("novel", None, 1)])
 def test_handcrafted_beats_chance(proposed, split, fold, shots):
     dataset, cache = proposed
-    summary = run_score(dataset, split, fold, shots, 60, 0, cache, "classic", HandcraftedEmbedder())
+    summary = run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache, split, fold, shots, 60, 0, "classic"))
     rate, chance = correct_rate(dataset, cache, summary.episodes_path)
     print(f"{split} {shots}-shot: correct {rate:.2f}, chance {chance:.2f}")
     # measured on this fixture: 10i 0.95 (chance 0.24), seen 5-shot 1.00 (0.22), novel 0.50 (0.08)
@@ -70,20 +71,20 @@ def test_handcrafted_beats_chance(proposed, split, fold, shots):
 def test_reuse_and_reproducibility(proposed, tmp_path):
     dataset, shared_cache = proposed
     cache = tmp_path / "cache"  # only the candidates: nothing embedded yet
-    source = ScorePaths.of(shared_cache, dataset, "classic", "handcrafted").candidates
-    target = ScorePaths.of(cache, dataset, "classic", "handcrafted").candidates
+    source = CacheLayout.of(shared_cache, dataset).run("classic", "handcrafted").candidates
+    target = CacheLayout.of(cache, dataset).run("classic", "handcrafted").candidates
     target.parent.mkdir(parents=True)
     shutil.copy(source, target)
     CountingEmbedder.calls = 0
-    first = run_score(dataset, "10i", 2, 1, 40, 7, cache, "classic", CountingEmbedder())
+    first = run_score(ScoreRequest(dataset, CountingEmbedder(), cache, "10i", 2, 1, 40, 7, "classic"))
     # Other episodes (fold, shots, seed) of frames already embedded: no forward pass.
     embedder = CountingEmbedder()
     calls = CountingEmbedder.calls
-    second = run_score(dataset, "10i", 3, 5, 40, 8, cache, "classic", embedder)
+    second = run_score(ScoreRequest(dataset, embedder, cache, "10i", 3, 5, 40, 8, "classic"))
     assert CountingEmbedder.calls == calls and second.crops_embedded == 0
     with h5py.File(first.episodes_path) as f:
         before = {k: f[k][:] for k in ("query", "chosen_row", "similarity", "top_rows", "support_keys")}
-    again = run_score(dataset, "10i", 2, 1, 40, 7, cache, "classic", CountingEmbedder())
+    again = run_score(ScoreRequest(dataset, CountingEmbedder(), cache, "10i", 2, 1, 40, 7, "classic"))
     with h5py.File(again.episodes_path) as f:
         for k, v in before.items():
             np.testing.assert_array_equal(f[k][:], v)
@@ -92,7 +93,7 @@ def test_reuse_and_reproducibility(proposed, tmp_path):
 
 def test_top5_and_episode_file(proposed):
     dataset, cache = proposed
-    summary = run_score(dataset, "seen", None, 1, 20, 3, cache, "classic", HandcraftedEmbedder())
+    summary = run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache, "seen", None, 1, 20, 3, "classic"))
     results = read_episodes(summary.episodes_path)
     assert results.attrs["shots"] == 1 and results.attrs["split"] == "seen"
     for i in range(len(results.episodes)):
@@ -105,7 +106,7 @@ def test_top5_and_episode_file(proposed):
 
 def test_multi_instance_threshold(proposed):
     dataset, cache = proposed
-    summary = run_score(dataset, "seen", None, 1, 20, 3, cache, "classic", HandcraftedEmbedder(), threshold=0.9)
+    summary = run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache, "seen", None, 1, 20, 3, "classic", threshold=0.9))
     results = read_episodes(summary.episodes_path)
     for i in range(len(results.episodes)):
         above = results.above(i)
@@ -117,4 +118,4 @@ def test_multi_instance_threshold(proposed):
 
 def test_missing_candidates_is_refused(synth_root, tmp_path):
     with pytest.raises(SgcliError, match="sgcli propose"):
-        run_score(GraspNetDataset(synth_root), "seen", None, 1, 5, 0, tmp_path, "classic", HandcraftedEmbedder())
+        run_score(ScoreRequest(GraspNetDataset(synth_root), HandcraftedEmbedder(), tmp_path, "seen", None, 1, 5, 0))

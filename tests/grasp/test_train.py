@@ -12,16 +12,22 @@ from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.datasets.index import build_index
 from sgcli.errors import SgcliError
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
-from sgcli.fewshot.score import ScorePaths, run_score
+from sgcli.grasp.bins import Bins
+from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import peak_baseline
 from sgcli.grasp.predict import GraspPredictor
-from sgcli.grasp.train import HeadsCheckpoint, samples_from_episodes, train_heads
+from sgcli.grasp.train import train_heads
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
-from sgcli.segment.propose import run_propose
+from sgcli.stages.propose import ProposeRequest, run_propose
+from sgcli.stages.score import ScoreRequest, run_score
+from sgcli.stages.train_heads import samples_from_episodes
 from sgcli.store.candidates import CandidateStore
 from sgcli.store.episodes import read_episodes
+from sgcli.store.layout import CacheLayout
+
+GRASPNET = {"bins": Bins.for_widths(GraspNetDataset.grasp_width_range), "dataset_name": "graspnet"}
 
 
 @pytest.fixture(scope="module")
@@ -29,16 +35,16 @@ def trained(synth_root, tmp_path_factory):
     torch.set_num_threads(2)
     cache = tmp_path_factory.mktemp("cache")
     dataset = GraspNetDataset(synth_root)
-    run_propose(dataset, dataset.frame_refs(), ClassicSegmentator(), FilterConfig(), cache)
-    train = run_score(dataset, "train", None, 1, 60, 0, cache, "classic", HandcraftedEmbedder())
-    test = run_score(dataset, "seen", None, 1, 40, 1, cache, "classic", HandcraftedEmbedder())
+    run_propose(ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(), cache))
+    train = run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache, "train", None, 1, 60, 0, "classic"))
+    test = run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache, "seen", None, 1, 40, 1, "classic"))
     samples = samples_from_episodes(
         read_episodes(train.episodes_path), "candidate", build_index(dataset, dataset.frame_refs("train"), cache)
     )
-    paths = ScorePaths.of(cache, dataset, "classic", "handcrafted")
+    paths = CacheLayout.of(cache, dataset).run("classic", "handcrafted")
     out = cache / "heads.pt"
     with CandidateStore(paths.candidates) as candidates:
-        checkpoint = train_heads(dataset, samples, candidates, out, "cpu", 10, seed=0)
+        checkpoint = train_heads(dataset, samples, candidates, out, "cpu", 10, seed=0, **GRASPNET)
     return dataset, cache, paths, out, checkpoint, test.episodes_path, samples
 
 
@@ -78,11 +84,11 @@ def test_resume_and_refusals(trained, tmp_path):
     copy = tmp_path / "heads.pt"
     shutil.copy(out, copy)
     with CandidateStore(paths.candidates) as candidates:
-        resumed = train_heads(dataset, samples, candidates, copy, "cpu", 11, heads=("quality",), seed=0)
+        resumed = train_heads(dataset, samples, candidates, copy, "cpu", 11, heads=("quality",), seed=0, **GRASPNET)
         assert resumed.epochs["quality"] == 11 and resumed.epochs["angle"] == 10
         assert resumed.losses["quality"][:10] == checkpoint.losses["quality"]
         with pytest.raises(SgcliError, match="preset 'cpu'"):
-            train_heads(dataset, samples, candidates, copy, "paper", 1)
+            train_heads(dataset, samples, candidates, copy, "paper", 1, **GRASPNET)
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(SgcliError, match="junk.pt: not a readable heads checkpoint"):
         HeadsCheckpoint.load(tmp_path / "junk.pt")

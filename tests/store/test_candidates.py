@@ -17,7 +17,7 @@ from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.errors import SgcliError
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.coco_json import CocoJsonSegmentator
-from sgcli.segment.propose import run_propose
+from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.store.candidates import CandidateStore
 from sgcli.store.inspect import list_caches, verify_candidates
 from sgcli.store.lock import WriterLock
@@ -71,7 +71,7 @@ def assert_same_datasets(a: dict, b: dict) -> None:
 def test_filter_and_contents(setup, tmp_path):
     dataset, predictions = setup
     refs = dataset.frame_refs()
-    summary = run_propose(dataset, refs, CocoJsonSegmentator(predictions, dataset), FilterConfig(), tmp_path)
+    summary = run_propose(ProposeRequest(dataset, CocoJsonSegmentator(predictions, dataset), FilterConfig(), tmp_path))
     assert summary.frames == summary.frames_new == len(refs)
     with CandidateStore(summary.path) as store:
         assert store.complete and store.keys == [r.key for r in refs]
@@ -126,7 +126,7 @@ def propose_cmd(root: Path, predictions: Path, cache: Path, kill_at_write: int |
 def test_killed_run_resumes_to_the_same_file(setup, synth_root, tmp_path, kill_fraction, redone):
     dataset, predictions = setup
     reference = run_propose(
-        dataset, dataset.frame_refs(), CocoJsonSegmentator(predictions, dataset), FilterConfig(), tmp_path / "ref"
+        ProposeRequest(dataset, CocoJsonSegmentator(predictions, dataset), FilterConfig(), tmp_path / "ref")
     )
     dry = propose_cmd(synth_root, predictions, tmp_path / "dry")
     assert dry.returncode == 0, dry.stderr
@@ -150,17 +150,16 @@ def test_second_writer_is_refused(setup, tmp_path):
     path = tmp_path / "graspnet-kinect" / "candidates-coco-json.h5"
     with WriterLock(path):
         with pytest.raises(SgcliError, match="being written by pid"):
-            run_propose(dataset, dataset.frame_refs(), segmentator, FilterConfig(), tmp_path)
-    run_propose(dataset, dataset.frame_refs(), segmentator, FilterConfig(), tmp_path)  # free again
+            run_propose(ProposeRequest(dataset, segmentator, FilterConfig(), tmp_path))
+    run_propose(ProposeRequest(dataset, segmentator, FilterConfig(), tmp_path))  # free again
 
 
 def test_shards_read_as_one_table(setup, tmp_path):
     dataset, predictions = setup
-    refs = dataset.frame_refs()
     segmentator = CocoJsonSegmentator(predictions, dataset)
-    whole = run_propose(dataset, refs, segmentator, FilterConfig(), tmp_path / "whole")
+    whole = run_propose(ProposeRequest(dataset, segmentator, FilterConfig(), tmp_path / "whole"))
     for k in range(3):
-        run_propose(dataset, refs, segmentator, FilterConfig(), tmp_path / "sharded", shard=(k, 3))
+        run_propose(ProposeRequest(dataset, segmentator, FilterConfig(), tmp_path / "sharded", shard=(k, 3)))
     path = tmp_path / "sharded" / whole.path.relative_to(tmp_path / "whole")
     assert not path.exists()
     assert table_files(path) == [shard_path(path, k, 3) for k in range(3)]
@@ -180,14 +179,14 @@ def test_other_configuration_is_refused_unless_force(setup, tmp_path):
     dataset, predictions = setup
     segmentator = CocoJsonSegmentator(predictions, dataset)
     refs = dataset.frame_refs()
-    first = run_propose(dataset, refs, segmentator, FilterConfig(), tmp_path)
+    first = run_propose(ProposeRequest(dataset, segmentator, FilterConfig(), tmp_path))
     with pytest.raises(SgcliError, match=r"another configuration \(filter.min_area was 0.003, now 0.01\)"):
-        run_propose(dataset, refs, segmentator, FilterConfig(min_area=0.01), tmp_path)
-    again = run_propose(dataset, refs, segmentator, FilterConfig(min_area=0.01), tmp_path, force=True)
+        run_propose(ProposeRequest(dataset, segmentator, FilterConfig(min_area=0.01), tmp_path))
+    again = run_propose(ProposeRequest(dataset, segmentator, FilterConfig(min_area=0.01), tmp_path, force=True))
     assert again.frames_new == len(refs) and again.path == first.path
     # Rerunning a finished run segments nothing and leaves the file as it was.
     before = datasets_of(again.path)
-    rerun = run_propose(dataset, refs, segmentator, FilterConfig(min_area=0.01), tmp_path)
+    rerun = run_propose(ProposeRequest(dataset, segmentator, FilterConfig(min_area=0.01), tmp_path))
     assert rerun.frames_new == 0
     assert_same_datasets(datasets_of(rerun.path), before)
     os.utime(again.path)
@@ -196,7 +195,7 @@ def test_other_configuration_is_refused_unless_force(setup, tmp_path):
 def test_verify_finds_corruption(setup, tmp_path):
     dataset, predictions = setup
     summary = run_propose(
-        dataset, dataset.frame_refs()[:3], CocoJsonSegmentator(predictions, dataset), FilterConfig(), tmp_path
+        ProposeRequest(dataset, CocoJsonSegmentator(predictions, dataset), FilterConfig(), tmp_path, limit=3)
     )
     with h5py.File(summary.path, "a") as f:
         f["masks/area"][0] += 1

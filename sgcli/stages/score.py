@@ -15,47 +15,66 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from sgcli.datasets.base import Dataset
-from sgcli.datasets.episodes import split_episodes
+from sgcli.datasets.episodes import negative_episodes, split_episodes
+from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.fewshot.base import Embedder
+from sgcli.fewshot.calibrate import Calibration, best_similarity, calibrate
 from sgcli.fewshot.crops import CropConfig, masked_crops
+from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.ranking import TOP_K, prototype, rank
-from sgcli.store.candidates import CandidateStore, candidates_path
+from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
-from sgcli.store.episodes import episodes_name, write_episodes
+from sgcli.store.episodes import write_episodes
+from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
-
-Progress = Callable[[int, int], None]
+from sgcli.structures.progress import Progress
 
 
 @dataclass(frozen=True)
-class ScorePaths:
-    """Where the score stage of one (dataset, segmentator, embedder) keeps its files."""
+class ScoreRequest:
+    """One ``score`` run: the episodes of a split, ranked by an embedder over a segmentator's candidates."""
 
-    candidates: Path
-    embeddings: Path
-    supports: Path
-    folder: Path
+    dataset: Dataset
+    embedder: Embedder
+    cache: Path
+    split: str
+    fold: int | None = None
+    shots: int = 1
+    episodes: int | None = None  # None: every pair of an enumerated protocol
+    seed: int = 0
+    segmentator: str = "classic"  # whose candidates
+    crop_config: CropConfig = CropConfig()
+    support_mode: str | None = None  # None: the split's protocol
+    min_area: float | None = None  # None: the split's protocol
+    threshold: float | None = None  # multi-instance: keep every candidate at or above it
+    force: bool = False
+    finetune: FinetuneConfig = FinetuneConfig(steps=0)
 
-    @classmethod
-    def of(cls, cache_dir: Path, dataset: Dataset, segmentator: str, embedder: str) -> ScorePaths:
-        camera = getattr(dataset, "camera", None)
-        base = Path(cache_dir) / (dataset.name if camera is None else f"{dataset.name}-{camera}")
-        folder = base / f"{segmentator}+{embedder}"
-        return cls(
-            candidates=candidates_path(cache_dir, dataset.name, camera, segmentator),
-            embeddings=folder / "embeddings.h5",
-            supports=base / f"supports-{embedder}.h5",
-            folder=folder,
-        )
+    @property
+    def run(self) -> RunLayout:
+        return CacheLayout.of(self.cache, self.dataset).run(self.segmentator, self.embedder.name)
+
+    @property
+    def mode(self) -> str:
+        return self.support_mode or self.dataset.episode_protocol(self.split).support_mode
+
+    @property
+    def key(self) -> EpisodesKey:
+        return EpisodesKey(self.split, self.fold, self.shots, self.seed, self.mode, self.finetune.steps)
+
+    def sample(self, progress: Progress | None = None):
+        return split_episodes(
+            self.dataset, self.split, self.fold, self.shots, self.episodes, self.seed, self.cache,
+            self.support_mode, self.min_area, progress,
+        )  # fmt: skip
 
 
 @dataclass
@@ -69,24 +88,13 @@ class ScoreSummary:
     chosen_rate: float  # episodes with a candidate to choose
 
 
-def open_candidates(path: Path) -> CandidateStore:
-    try:
-        store = CandidateStore(path)
-    except SgcliError as exc:
-        raise SgcliError(f"{exc}; `sgcli propose` writes it") from None
-    if not store.complete:
-        store.close()
-        raise SgcliError(f"{path}: incomplete candidates file; rerun `sgcli propose` to finish it")
-    return store
-
-
 def embed_split(
     dataset: Dataset,
     keys: list[str],
     candidates: CandidateStore,
     embedder: Embedder,
     crop_config: CropConfig,
-    paths: ScorePaths,
+    paths: RunLayout,
     force: bool = False,
     progress: Progress | None = None,
 ) -> tuple[int, int]:
@@ -98,7 +106,7 @@ def embed_split(
     base_config = {"embedder": embedder.config(), "crops": crop_config.to_json(), "dataset": dataset.name}
     writer = EmbeddingWriter(
         paths.embeddings,
-        paths.supports,
+        paths.support_embeddings,
         dataset.name,
         embedder.name,
         embedder.dim,
@@ -221,102 +229,71 @@ def rank_episodes(episodes, candidates: CandidateStore, features_of, threshold: 
     )
 
 
-def run_score(
-    dataset: Dataset,
-    split: str,
-    fold: int | None,
-    shots: int,
-    n_episodes: int | None,
-    seed: int,
-    cache_dir: Path,
-    segmentator: str,
-    embedder: Embedder,
-    crop_config: CropConfig = CropConfig(),
-    support_mode: str | None = None,
-    min_area: float | None = None,
-    threshold: float | None = None,
-    force: bool = False,
-    progress: Progress | None = None,
-    finetune=None,
-) -> ScoreSummary:
+def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreSummary:
     """Embed the split (cached) and write the episodes file with the classifier's choices."""
-    if finetune is not None and finetune.steps > 0 and not hasattr(embedder, "model"):
+    dataset, embedder, finetune = request.dataset, request.embedder, request.finetune
+    if finetune.steps > 0 and not embedder.finetunable:
         raise ConfigError(f"--finetune-steps needs a ViT scorer (pmf or dino), not {embedder.name}")
-    paths = ScorePaths.of(cache_dir, dataset, segmentator, embedder.name)
+    key = request.key  # validates the names before any work
+    paths = request.run
     with open_candidates(paths.candidates) as candidates:
-        episodes = split_episodes(
-            dataset, split, fold, shots, n_episodes, seed, cache_dir, support_mode, min_area
-        )
-        keys = [r.key for r in dataset.frame_refs(split, fold)]
+        episodes = request.sample()
+        keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
         missing = [k for k in {e.query for e in episodes} if k not in candidates.table.position]
         if missing:
             raise DataError(
-                f"{paths.candidates}: no candidates for {len(missing)} query frame(s) of split {split!r} "
+                f"{paths.candidates}: no candidates for {len(missing)} query frame(s) of split {request.split!r} "
                 f"(e.g. {sorted(missing)[0]}); run `sgcli propose` on that split"
             )
         keys = [k for k in keys if k in candidates.table.position]
         start = time.perf_counter()
-        frames, crops = embed_split(dataset, keys, candidates, embedder, crop_config, paths, force, progress)
+        frames, crops = embed_split(
+            dataset, keys, candidates, embedder, request.crop_config, paths, request.force, progress
+        )
         embed_seconds = time.perf_counter() - start
         start = time.perf_counter()
-        embeddings = EmbeddingStore(paths.embeddings, paths.supports)
-        if finetune is not None and finetune.steps > 0:
-            features_of = finetuned_features(dataset, candidates, embedder, crop_config, finetune, seed)
+        embeddings = EmbeddingStore(paths.embeddings, paths.support_embeddings)
+        if finetune.steps > 0:
+            features_of = finetuned_features(
+                dataset, candidates, embedder, request.crop_config, finetune, request.seed
+            )
         else:
             features_of = cached_features(embeddings)
-        results = rank_episodes(episodes, candidates, features_of, threshold)
+        results = rank_episodes(episodes, candidates, features_of, request.threshold)
         rank_seconds = time.perf_counter() - start
-        protocol = dataset.episode_protocol(split)
+        protocol = dataset.episode_protocol(request.split)
         results.attrs = {
             "dataset": dataset.name,
-            "camera": getattr(dataset, "camera", None) or "",
-            "split": split,
-            "fold": -1 if fold is None else fold,
-            "shots": shots,
-            "seed": seed,
-            "support_mode": support_mode or protocol.support_mode,
-            "min_area": protocol.min_area if min_area is None else min_area,
-            "segmentator": segmentator,
+            "camera": dataset.camera or "",
+            "split": request.split,
+            "fold": -1 if request.fold is None else request.fold,
+            "shots": request.shots,
+            "seed": request.seed,
+            "support_mode": key.support_mode,
+            "min_area": protocol.min_area if request.min_area is None else request.min_area,
+            "segmentator": request.segmentator,
             "embedder": embedder.name,
-            "threshold": math.nan if threshold is None else threshold,
+            "threshold": math.nan if request.threshold is None else request.threshold,
             "candidates_hash": candidates.attrs.get("config_hash", ""),
             "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
-            "finetune": json.dumps(finetune.to_json() if finetune is not None else {"steps": 0}),
+            "finetune": json.dumps(finetune.to_json()),
         }
-    name = episodes_name(split, fold, shots, seed, support_mode or protocol.support_mode)
-    if finetune is not None and finetune.steps > 0:
-        name = name.replace(".h5", f"-ft{finetune.steps}.h5")
-    path = paths.folder / name
+    path = paths.episodes(key)
     write_episodes(path, results)
     chosen = float(np.mean(results.chosen_row >= 0)) if len(episodes) else 0.0
     return ScoreSummary(path, len(episodes), frames, crops, embed_seconds, rank_seconds, chosen)
 
 
-def run_calibration(
-    dataset: Dataset,
-    split: str,
-    fold: int | None,
-    shots: int,
-    n_episodes: int | None,
-    seed: int,
-    cache_dir: Path,
-    segmentator: str,
-    embedder: Embedder,
-    crop_config: CropConfig = CropConfig(),
-    support_mode: str | None = None,
-    min_area: float | None = None,
-    force: bool = False,
-    progress: Progress | None = None,
-):
-    """Pick the multi-instance threshold on episodes of ``split`` (``sgcli.fewshot.calibrate``)."""
-    from sgcli.datasets.index import build_index
-    from sgcli.fewshot.calibrate import best_similarity, calibrate, negative_episodes
-
-    paths = ScorePaths.of(cache_dir, dataset, segmentator, embedder.name)
+def run_calibration(request: ScoreRequest, progress: Progress | None = None) -> Calibration:
+    """Pick the multi-instance threshold on episodes of the request's split (``sgcli.fewshot.calibrate``)."""
+    dataset, paths = request.dataset, request.run
     with open_candidates(paths.candidates) as candidates:
-        positives = split_episodes(dataset, split, fold, shots, n_episodes, seed, cache_dir, support_mode, min_area)
-        refs = [r for r in dataset.frame_refs(split, fold) if r.key in candidates.table.position]
-        embed_split(dataset, [r.key for r in refs], candidates, embedder, crop_config, paths, force, progress)
-    embeddings = EmbeddingStore(paths.embeddings, paths.supports)
-    negatives = negative_episodes(positives, build_index(dataset, refs, cache_dir), seed)
+        positives = request.sample()
+        refs = [r for r in dataset.frame_refs(request.split, request.fold) if r.key in candidates.table.position]
+        embed_split(
+            dataset, [r.key for r in refs], candidates, request.embedder, request.crop_config, paths,
+            request.force, progress,
+        )  # fmt: skip
+    embeddings = EmbeddingStore(paths.embeddings, paths.support_embeddings)
+    negatives = negative_episodes(positives, build_index(dataset, refs, request.cache), request.seed)
     return calibrate(best_similarity(positives, embeddings), best_similarity(negatives, embeddings))

@@ -19,27 +19,70 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from sgcli.datasets.base import Dataset
+from sgcli.datasets.episodes import negative_episodes
 from sgcli.datasets.index import build_index
-from sgcli.fewshot.calibrate import best_similarity, negative_episodes
-from sgcli.fewshot.score import ScorePaths, open_candidates
+from sgcli.fewshot.calibrate import best_similarity
+from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.predict import GraspPredictor
-from sgcli.grasp.train import HeadsCheckpoint
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator
+from sgcli.report.tables import markdown_report, mean_over_folds
+from sgcli.store.atomic import atomic_write_text
+from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import episodes_name, read_episodes
+from sgcli.store.episodes import read_episodes
+from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
+from sgcli.structures.progress import Progress
 
-Progress = Callable[[int, int], None]
+
+@dataclass(frozen=True)
+class EvaluateRequest:
+    """One ``evaluate`` call: every (fold, shots) of a split's episodes files."""
+
+    dataset: Dataset
+    cache: Path
+    split: str
+    folds: tuple[int | None, ...] = (None,)
+    shots: tuple[int, ...] = (1,)
+    seed: int = 0
+    segmentator: str = "classic"
+    embedder: str = "handcrafted"
+    heads: Path | None = None  # a heads checkpoint: adds A_sem and A_semGR
+    out: Path | None = None  # results folder (None: the layout's)
+    iou_mode: str = "exact"
+    device: str = "cpu"
+    support_mode: str | None = None  # None: the split's protocol
+    finetune_steps: int = 0  # evaluate the episodes `score --finetune-steps N` wrote
+
+    @property
+    def run(self) -> RunLayout:
+        return CacheLayout.of(self.cache, self.dataset).run(self.segmentator, self.embedder)
+
+    @property
+    def mode(self) -> str:
+        return self.support_mode or self.dataset.episode_protocol(self.split).support_mode
+
+    def episodes_key(self, fold: int | None, shots: int) -> EpisodesKey:
+        return EpisodesKey(self.split, fold, shots, self.seed, self.mode, self.finetune_steps)
+
+    def evaluation_key(self, fold: int | None, shots: int) -> EvaluationKey:
+        heads = None if self.heads is None else Path(self.heads).stem
+        return EvaluationKey(self.episodes_key(fold, shots), heads, self.iou_mode)
+
+    def results_paths(self) -> tuple[Path, Path]:
+        heads = None if self.heads is None else Path(self.heads).stem
+        return self.run.results(
+            self.split, self.seed, self.mode, self.finetune_steps, heads, self.iou_mode, self.out
+        )
 
 
 @dataclass
@@ -79,8 +122,7 @@ def evaluate_run(
     results: EpisodeResults,
     candidates,
     heads: HeadsCheckpoint | None,
-    out_dir: Path,
-    tag: str,
+    coco_folder: Path,
     iou_mode: str = "exact",
     device: str = "cpu",
     seed: int = 0,
@@ -111,7 +153,7 @@ def evaluate_run(
         record = {
             "query": episode.query,
             "class_id": episode.class_id,
-            "supports": [f"{s.key}#{s.instance_id}" for s in episode.supports],
+            "supports": [str(s) for s in episode.supports],
             "chosen_row": int(row),
             "similarity": None if row < 0 else float(results.similarity[i]),
             "mask_iou": counts["intersection"] / counts["union"] if counts["union"] else 1.0,
@@ -129,7 +171,7 @@ def evaluate_run(
         rows.append(record)
         if progress is not None:
             progress(i + 1, len(results.episodes))
-    gt_path, dt_path = coco.write(out_dir / f"coco-{tag}")
+    gt_path, dt_path = coco.write(coco_folder)
     ap = coco_metrics(gt_path, dt_path)
     fold = int(results.attrs.get("fold", -1))
     metrics = RunMetrics(
@@ -163,69 +205,65 @@ def evaluate_run(
     return metrics, rows
 
 
-def run_evaluate(
-    dataset: Dataset,
-    split: str,
-    folds: list[int | None],
-    shots: list[int],
-    seed: int,
-    cache_dir: Path,
-    segmentator: str,
-    scorer: str,
-    heads_path: Path | None,
-    out_dir: Path | None = None,
-    iou_mode: str = "exact",
-    device: str = "cpu",
-    support_mode: str | None = None,
-    progress: Progress | None = None,
-) -> tuple[list[RunMetrics], Path]:
-    """Evaluate every (fold, shots) and write results.json, results.md and the per-episode files."""
-    paths = ScorePaths.of(cache_dir, dataset, segmentator, scorer)
-    out_dir = Path(out_dir) if out_dir is not None else paths.folder / "results"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    heads = HeadsCheckpoint.load(heads_path) if heads_path is not None else None
-    mode = support_mode or dataset.episode_protocol(split).support_mode
+def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> tuple[list[RunMetrics], Path]:
+    """Evaluate every (fold, shots) and write the results JSON and Markdown and the per-episode files.
+
+    Returns:
+        The metrics of each run, and the results JSON's path.
+    """
+    dataset, run = request.dataset, request.run
+    for fold in request.folds:  # every name is valid before any work
+        for k in request.shots:
+            request.evaluation_key(fold, k)
+    heads = HeadsCheckpoint.load(request.heads) if request.heads is not None else None
     runs = []
-    with open_candidates(paths.candidates) as candidates:
+    with open_candidates(run.candidates) as candidates:
         embeddings = None
-        for fold in folds:
-            index = build_index(dataset, dataset.frame_refs(split, fold), cache_dir)
-            for k in shots:
-                results = read_episodes(paths.folder / episodes_name(split, fold, k, seed, mode))
+        for fold in request.folds:
+            index = build_index(dataset, dataset.frame_refs(request.split, fold), request.cache)
+            for k in request.shots:
+                key = request.evaluation_key(fold, k)
+                episodes_path = run.episodes(key.episodes)
+                results = read_episodes(episodes_path)
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
-                    embeddings = EmbeddingStore(paths.embeddings, paths.supports)
-                tag = f"{split}{'' if fold is None else f'-f{fold}'}-{k}shot-s{seed}"
+                    embeddings = EmbeddingStore(run.embeddings, run.support_embeddings)
                 metrics, rows = evaluate_run(
-                    dataset, results, candidates, heads, out_dir, tag, iou_mode, device, seed, embeddings, index, progress
-                )
-                episodes_file = out_dir / f"episodes-{tag}.jsonl"
-                episodes_file.write_text("".join(json.dumps(r) + "\n" for r in rows))
-                metrics.episodes_file = str(episodes_file)
+                    dataset, results, candidates, heads, run.coco(key.episodes, request.out),
+                    request.iou_mode, request.device, request.seed, embeddings, index, progress,
+                )  # fmt: skip
+                rows_path = run.episode_rows(key, request.out)
+                atomic_write_text(rows_path, "".join(json.dumps(r) + "\n" for r in rows))
+                metrics.episodes_file = str(rows_path)
+                metrics.extra["episodes_h5"] = str(episodes_path)
+                metrics.extra["evaluation_tag"] = key.tag
                 runs.append(metrics)
     config = {
         "dataset": dataset.name,
         "root": str(dataset.root),
-        "camera": getattr(dataset, "camera", None),
-        "split": split,
-        "folds": folds,
-        "shots": shots,
-        "seed": seed,
-        "segmentator": segmentator,
-        "scorer": scorer,
-        "support_mode": mode,
-        "iou_mode": iou_mode,
-        "heads": None if heads_path is None else str(heads_path),
+        "camera": dataset.camera,
+        "split": request.split,
+        "folds": list(request.folds),
+        "shots": list(request.shots),
+        "seed": request.seed,
+        "segmentator": request.segmentator,
+        "scorer": request.embedder,
+        "support_mode": request.mode,
+        "finetune_steps": request.finetune_steps,
+        "iou_mode": request.iou_mode,
+        "heads": None if request.heads is None else str(request.heads),
         "heads_preset": None if heads is None else heads.preset.to_json(),
         "candidates": json.loads(candidates.attrs.get("config", "{}")),
-        "embeddings": _stored_config(paths.embeddings),
+        "embeddings": _stored_config(run.embeddings),
         "heads_training": None
         if heads is None
         else {"dataset": heads.dataset, "heatmap": heads.heatmap, "epochs": heads.epochs, "bins": heads.bins.to_json()},
     }
-    summary = {"config": config, "runs": [r.to_json() for r in runs], "mean_over_folds": mean_over_folds(runs)}
-    (out_dir / f"results-{split}.json").write_text(json.dumps(summary, indent=2))
-    (out_dir / f"results-{split}.md").write_text(markdown_table(dataset.name, split, runs, config))
-    return runs, out_dir
+    run_rows = [r.to_json() for r in runs]
+    summary = {"config": config, "runs": run_rows, "mean_over_folds": mean_over_folds(run_rows)}
+    json_path, md_path = request.results_paths()
+    atomic_write_text(json_path, json.dumps(summary, indent=2))
+    atomic_write_text(md_path, markdown_report(dataset.name, request.split, run_rows, config))
+    return runs, json_path
 
 
 def _stored_config(path: Path) -> dict:
@@ -236,56 +274,3 @@ def _stored_config(path: Path) -> dict:
 
     with h5py.File(table_files(path)[0], "r") as f:
         return json.loads(f.attrs.get("config", "{}"))
-
-
-METRIC_KEYS = ("miou", "fb_iou", "ap", "ap50", "ar1", "a_sem", "a_sem_gr")
-
-
-def mean_over_folds(runs: list[RunMetrics]) -> dict[str, dict[str, float]]:
-    """shots -> metric -> mean over the folds evaluated."""
-    out: dict[str, dict[str, float]] = {}
-    for k in sorted({r.shots for r in runs}):
-        group = [r for r in runs if r.shots == k]
-        out[str(k)] = {
-            m: float(np.mean([getattr(r, m) for r in group])) for m in METRIC_KEYS if getattr(group[0], m) is not None
-        }
-    return out
-
-
-# The paper's numbers (METHOD.md section 4), shown beside ours.
-PAPER = {
-    ("graspnet", "10i"): "SAM + PMF: 1-shot 58.9 / 47.3 / 47.4 / 44.2 (mean 49.6); 5-shot 65.1 / 56.5 / 55.0 / 53.0 (mean 57.4)",
-    ("graspnet", "similar"): "1-shot A_sem 59.7, A_semGR 61.5; 5-shot A_sem 66.5, A_semGR 66.8",
-    ("graspnet", "novel"): "1-shot A_sem 56.8, A_semGR 58.3; 5-shot A_sem 63.6, A_semGR 63.1",
-    ("ocid", "object"): "1-shot AP 4.5, AP50 8.1, AR1 14.6, mIoU 33.3, A_sem 46.9, A_semGR 39.1",
-}
-
-
-def _pct(value: float | None) -> str:
-    return "-" if value is None or not math.isfinite(value) else f"{100 * value:.1f}"
-
-
-def markdown_table(dataset: str, split: str, runs: list[RunMetrics], config: dict) -> str:
-    """A Markdown table shaped like the paper's Table I (10i) or II / III (other splits)."""
-    lines = [f"# {dataset} {split}: {config['segmentator']} + {config['scorer']}", ""]
-    if split == "10i":
-        folds = sorted({r.fold for r in runs})
-        header = ["shots"] + [f"fold {f}" for f in folds] + ["mean", "FB-IoU mean"]
-        lines += ["mIoU (%), Table I layout", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        for k in sorted({r.shots for r in runs}):
-            group = {r.fold: r for r in runs if r.shots == k}
-            cells = [f"{k}-shot"] + [_pct(group[f].miou) if f in group else "-" for f in folds]
-            cells += [_pct(np.mean([r.miou for r in group.values()])), _pct(np.mean([r.fb_iou for r in group.values()]))]
-            lines.append("| " + " | ".join(cells) + " |")
-    else:
-        header = ["split", "shots", "episodes", "mIoU", "FB-IoU", "AP", "AP50", "AR1", "A_sem", "A_semGR"]
-        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        for r in runs:
-            cells = [r.split + ("" if r.fold is None else f" f{r.fold}"), f"{r.shots}", str(r.episodes)]
-            cells += [_pct(v) for v in (r.miou, r.fb_iou, r.ap, r.ap50, r.ar1, r.a_sem, r.a_sem_gr)]
-            lines.append("| " + " | ".join(cells) + " |")
-    paper = PAPER.get((dataset, split))
-    if paper:
-        lines += ["", f"Paper (on the real dataset): {paper}."]
-    lines += ["", f"Support mode: {config['support_mode']}; IoU mode: {config['iou_mode']}; seed {config['seed']}."]
-    return "\n".join(lines) + "\n"

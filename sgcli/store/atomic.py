@@ -1,9 +1,10 @@
-"""Atomic HDF5 writes: a file appears under its name only when complete.
+"""Atomic writes: a file appears under its name only when complete.
 
-Every cache file is written to ``<name>.tmp`` and renamed when the writer
-closes without error, so a reader never sees a half-written file under the
-final name. A failed write removes its temporary file. (``<name>.partial`` is
-the folder of a resumable run, see ``sgcli.store.ragged``.)
+Every cache file (HDF5) and every output of ``evaluate`` (JSON, JSONL,
+Markdown) is written to ``<name>.tmp`` and renamed when the writer finishes
+without error, so a reader never sees a half-written file under the final
+name. A failed write removes its temporary file. (``<name>.partial`` is the
+folder of a resumable run, see ``sgcli.store.ragged``.)
 """
 
 from __future__ import annotations
@@ -53,3 +54,24 @@ def atomic_h5(path: Path) -> Iterator[h5py.File]:
         handle.close()
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through ``<path>.tmp`` and a rename.
+
+    Raises:
+        SgcliError: the folder cannot be created or written.
+    """
+    path = Path(path)
+    tmp = temporary_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise SgcliError(f"{path}: cannot write it ({exc}); pass a writable output folder") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path

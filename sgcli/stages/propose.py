@@ -3,18 +3,32 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from sgcli.datasets.base import Dataset, FrameRef
+from sgcli.datasets.base import Dataset
 from sgcli.segment.base import Segmentator
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
-from sgcli.store.candidates import CandidateWriter, candidates_path
-from sgcli.store.ragged import shard_path, shard_slice
+from sgcli.store.candidates import CandidateWriter
+from sgcli.store.layout import CacheLayout
+from sgcli.store.ragged import shard_slice
+from sgcli.structures.progress import Progress
 from sgcli.structures.proposals import heatmap_shape
 
-Progress = Callable[[int, int], None]
+
+@dataclass(frozen=True)
+class ProposeRequest:
+    """One ``propose`` run: which frames, which segmentator and filter, where to."""
+
+    dataset: Dataset
+    segmentator: Segmentator
+    filter_config: FilterConfig
+    cache: Path
+    split: str | None = None  # None: every frame of the dataset
+    fold: int | None = None
+    shard: tuple[int, int] | None = None  # (K, N): the K-th of N contiguous blocks
+    limit: int | None = None  # only the first N frames (before sharding)
+    force: bool = False  # replace a file written with another configuration
 
 
 @dataclass
@@ -38,53 +52,36 @@ def propose_config(dataset: Dataset, segmentator: Segmentator, filter_config: Fi
     """Every setting that changes the candidates file (hashed into it)."""
     return {
         "dataset": dataset.name,
-        "camera": getattr(dataset, "camera", None),
+        "camera": dataset.camera,
         "segmentator": segmentator.name,
         "segmentator_config": segmentator.config(),
         "filter": filter_config.to_json(),
     }
 
 
-def output_path(
-    cache_dir: Path, dataset: Dataset, segmentator: Segmentator, shard: tuple[int, int] | None
-) -> Path:
-    path = candidates_path(
-        cache_dir, dataset.name, getattr(dataset, "camera", None), segmentator.name
-    )
-    return path if shard is None else shard_path(path, *shard)
-
-
-def run_propose(
-    dataset: Dataset,
-    refs: Sequence[FrameRef],
-    segmentator: Segmentator,
-    filter_config: FilterConfig,
-    cache_dir: Path,
-    shard: tuple[int, int] | None = None,
-    limit: int | None = None,
-    force: bool = False,
-    progress: Progress | None = None,
-) -> ProposeSummary:
-    """Segment and filter the frames of ``refs`` (after ``limit`` and ``shard``) into the cache.
+def run_propose(request: ProposeRequest, progress: Progress | None = None) -> ProposeSummary:
+    """Segment and filter the request's frames (after ``limit`` and ``shard``) into the cache.
 
     Frames already in the file (a finished run, or the partial file of a killed
     one) are skipped, so rerunning resumes; the finished file is the same.
     """
-    refs = list(refs)[:limit] if limit is not None else list(refs)
-    if shard is not None:
-        refs = refs[shard_slice(len(refs), *shard)]
-    path = output_path(cache_dir, dataset, segmentator, shard)
+    dataset, segmentator, filter_config = request.dataset, request.segmentator, request.filter_config
+    refs = dataset.frame_refs(request.split, request.fold)
+    refs = refs[: request.limit] if request.limit is not None else list(refs)
+    if request.shard is not None:
+        refs = refs[shard_slice(len(refs), *request.shard)]
+    path = CacheLayout.of(request.cache, dataset).candidates(segmentator.name, request.shard)
     start = time.perf_counter()
     first = dataset.load(refs[0].key) if refs else None
     shape = heatmap_shape(first.height, first.width) if first is not None else (1, 1)
     writer = CandidateWriter(
         path,
         dataset.name,
-        getattr(dataset, "camera", None),
+        dataset.camera,
         segmentator.name,
         propose_config(dataset, segmentator, filter_config),
         shape,
-        force,
+        request.force,
     )
     new = candidates = raw = 0
     try:

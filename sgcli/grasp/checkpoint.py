@@ -1,0 +1,90 @@
+"""``heads.pt``: the three heads' weights with the preset and bins they were trained with.
+
+Schema ``sgcli.heads/1``: a ``torch.save`` dict of plain types and tensors (so it loads
+with ``weights_only=True``): ``schema``, ``version``, ``preset``, ``bins``, ``dataset``,
+``heatmap``, ``state`` (head -> state dict), ``optimizer``, ``epochs``, ``losses``.
+Inference (``sgcli.grasp.predict``) needs only this module, not training.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from sgcli import __version__
+from sgcli.errors import SgcliError
+from sgcli.grasp.bins import Bins
+from sgcli.grasp.heads import HeadsPreset, build_head
+
+SCHEMA = "sgcli.heads/1"
+
+
+@dataclass
+class HeadsCheckpoint:
+    """What ``heads.pt`` holds."""
+
+    preset: HeadsPreset
+    bins: Bins
+    dataset: str
+    heatmap: str
+    state: dict[str, dict] = field(default_factory=dict)  # head -> state dict
+    optimizer: dict[str, dict] = field(default_factory=dict)
+    epochs: dict[str, int] = field(default_factory=dict)
+    losses: dict[str, list[float]] = field(default_factory=dict)  # mean loss per epoch
+
+    def n_classes(self, head: str) -> int:
+        return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
+
+    def model(self, head: str) -> nn.Module:
+        net = build_head(head, self.preset, self.n_classes(head))
+        if head in self.state:
+            net.load_state_dict(self.state[head])
+        return net
+
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(
+            {
+                "schema": SCHEMA,
+                "version": __version__,
+                "preset": self.preset.to_json(),
+                "bins": self.bins.to_json(),
+                "dataset": self.dataset,
+                "heatmap": self.heatmap,
+                "state": self.state,
+                "optimizer": self.optimizer,
+                "epochs": self.epochs,
+                "losses": self.losses,
+            },
+            tmp,
+        )
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path) -> HeadsCheckpoint:
+        path = Path(path)
+        if not path.is_file():
+            raise SgcliError(f"{path}: heads checkpoint not found; train one with `sgcli train-heads` or pass --heads")
+        try:
+            data = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises many types for foreign files
+            raise SgcliError(f"{path}: not a readable heads checkpoint ({str(exc).splitlines()[0][:120]})") from None
+        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+            raise SgcliError(f"{path}: not an sgcli heads checkpoint (no {SCHEMA} schema); train one with `sgcli train-heads`")
+        preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+        return cls(
+            preset,
+            Bins(**data["bins"]),
+            data["dataset"],
+            data["heatmap"],
+            data["state"],
+            data.get("optimizer", {}),
+            data.get("epochs", {}),
+            data.get("losses", {}),
+        )

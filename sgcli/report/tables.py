@@ -1,0 +1,196 @@
+"""The results tables: one model, rendered for the terminal (rich), Markdown and HTML.
+
+``evaluate`` prints :func:`metrics_table` in the terminal and writes
+:func:`markdown_report` beside its results JSON; the HTML report shows the same
+tables. Runs are the dicts of a results JSON's ``runs`` (``RunMetrics.to_json()``).
+Metrics are shown in %, ``-`` where a run has no value; columns that no run fills
+are left out, so the table stays narrow.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: (key in a run, column title) of every metric, in the paper's order
+METRICS: tuple[tuple[str, str], ...] = (
+    ("miou", "mIoU"),
+    ("fb_iou", "FB-IoU"),
+    ("ap", "AP"),
+    ("ap50", "AP50"),
+    ("ar1", "AR1"),
+    ("a_sem", "A_sem"),
+    ("a_sem_gr", "A_semGR"),
+    ("present_precision", "present P"),
+    ("present_recall", "present R"),
+)
+
+# The paper's numbers (METHOD.md section 4), shown beside ours.
+PAPER = {
+    ("graspnet", "10i"): "SAM + PMF: 1-shot 58.9 / 47.3 / 47.4 / 44.2 (mean 49.6); 5-shot 65.1 / 56.5 / 55.0 / 53.0 (mean 57.4)",
+    ("graspnet", "similar"): "1-shot A_sem 59.7, A_semGR 61.5; 5-shot A_sem 66.5, A_semGR 66.8",
+    ("graspnet", "novel"): "1-shot A_sem 56.8, A_semGR 58.3; 5-shot A_sem 63.6, A_semGR 63.1",
+    ("ocid", "object"): "1-shot AP 4.5, AP50 8.1, AR1 14.6, mIoU 33.3, A_sem 46.9, A_semGR 39.1",
+}
+
+
+def pct(value) -> str:
+    """A fraction as a percentage with one decimal, ``-`` for none or NaN."""
+    if value is None:
+        return "-"
+    value = float(value)
+    return "-" if not math.isfinite(value) else f"{100 * value:.1f}"
+
+
+@dataclass
+class Table:
+    """Cells as text; ``emphasis`` marks rows (means) drawn bold."""
+
+    title: str
+    columns: list[str]
+    rows: list[list[str]] = field(default_factory=list)
+    emphasis: set[int] = field(default_factory=set)
+    left: int = 1  # the first `left` columns are labels (left-aligned)
+
+    def add(self, cells: Sequence[str], emphasis: bool = False) -> None:
+        if len(cells) != len(self.columns):
+            raise ValueError(f"{len(cells)} cells for {len(self.columns)} columns")
+        if emphasis:
+            self.emphasis.add(len(self.rows))
+        self.rows.append([str(c) for c in cells])
+
+    def to_markdown(self) -> str:
+        lines = ["| " + " | ".join(self.columns) + " |", "|" + "---|" * len(self.columns)]
+        for i, row in enumerate(self.rows):
+            cells = [f"**{c}**" if i in self.emphasis and c else c for c in row]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def to_html(self, links: Mapping[int, str] | None = None) -> str:
+        """An HTML table; ``links`` maps a row to an anchor its first cell points to."""
+        esc = html.escape
+        head = "".join(
+            f"<th class='l'>{esc(c)}</th>" if j < self.left else f"<th>{esc(c)}</th>"
+            for j, c in enumerate(self.columns)
+        )
+        body = []
+        for i, row in enumerate(self.rows):
+            cells = []
+            for j, c in enumerate(row):
+                text = esc(c)
+                if j == 0 and links and i in links:
+                    text = f"<a href='#{esc(links[i])}'>{text}</a>"
+                if i in self.emphasis:
+                    text = f"<b>{text}</b>"
+                cells.append(f"<td class='l'>{text}</td>" if j < self.left else f"<td>{text}</td>")
+            body.append("<tr>" + "".join(cells) + "</tr>")
+        return f"<table><tr>{head}</tr>" + "".join(body) + "</table>"
+
+    def to_rich(self):
+        """A ``rich.table.Table`` that folds its headers rather than cutting them."""
+        from rich.table import Table as RichTable
+
+        table = RichTable(title=self.title)
+        for j, c in enumerate(self.columns):
+            table.add_column(c, justify="left" if j < self.left else "right", overflow="fold")
+        for i, row in enumerate(self.rows):
+            table.add_row(*row, style="bold" if i in self.emphasis else None)
+        return table
+
+
+def _shown(runs: Sequence[Mapping], means: Mapping[str, Mapping] | None) -> list[tuple[str, str]]:
+    filled = lambda k: any(r.get(k) is not None for r in runs) or any(  # noqa: E731
+        k in m for m in (means or {}).values()
+    )
+    return [(k, label) for k, label in METRICS if filled(k)]
+
+
+def mean_over_folds(runs: Sequence[Mapping]) -> dict[str, dict[str, float]]:
+    """shots -> metric -> mean over the folds evaluated (metrics every run of that shot count has)."""
+    out: dict[str, dict[str, float]] = {}
+    for k in sorted({int(r["shots"]) for r in runs}):
+        group = [r for r in runs if int(r["shots"]) == k]
+        out[str(k)] = {
+            m: float(np.mean([r[m] for r in group]))
+            for m, _ in METRICS[:7]
+            if all(r.get(m) is not None for r in group)
+        }
+    return out
+
+
+def run_name(run: Mapping) -> str:
+    """``10i fold 0, 1-shot``: how a run is named in the report."""
+    fold = "" if run.get("fold") is None else f" fold {run['fold']}"
+    return f"{run['split']}{fold}, {run['shots']}-shot"
+
+
+def metrics_table(
+    runs: Sequence[Mapping], title: str, with_seconds: bool = False, run_names: bool = False
+) -> Table:
+    """One row per run (fold, shots, episodes, metrics), then the mean over folds per shot count
+    when several folds were evaluated. ``run_names``: one ``run`` column (:func:`run_name`)
+    instead of fold and shots."""
+    folds = {r.get("fold") for r in runs}
+    means = mean_over_folds(runs) if len(folds) > 1 else {}
+    shown = _shown(runs, means)
+    labels = ["run"] if run_names else ["fold", "shots"]
+    columns = labels + ["episodes"] + [label for _, label in shown]
+    table = Table(title, columns + (["seconds"] if with_seconds else []), left=1)
+    for r in runs:
+        if run_names:
+            cells = [run_name(r)]
+        else:
+            cells = ["" if r.get("fold") is None else str(r["fold"]), str(r["shots"])]
+        cells += [str(r["episodes"])] + [pct(r.get(k)) for k, _ in shown]
+        table.add(cells + ([f"{float(r.get('seconds', 0)):.1f}"] if with_seconds else []))
+    for k, m in means.items():
+        episodes = sum(int(r["episodes"]) for r in runs if str(r["shots"]) == k)
+        cells = [f"mean, {k}-shot"] if run_names else ["mean", k]
+        cells += [str(episodes)] + [pct(m.get(key)) for key, _ in shown]
+        table.add(cells + ([""] if with_seconds else []), emphasis=True)
+    return table
+
+
+def fold_table(runs: Sequence[Mapping]) -> Table:
+    """The paper's Table I layout: mIoU per fold, one row per shot count, with the means."""
+    folds = sorted({r["fold"] for r in runs}, key=lambda f: -1 if f is None else f)
+    columns = ["shots"] + [f"fold {f}" for f in folds] + ["mean", "FB-IoU mean"]
+    table = Table("mIoU (%), Table I layout", columns)
+    for k in sorted({int(r["shots"]) for r in runs}):
+        group = {r["fold"]: r for r in runs if int(r["shots"]) == k}
+        cells = [f"{k}-shot"] + [pct(group[f]["miou"]) if f in group else "-" for f in folds]
+        cells += [
+            pct(np.mean([r["miou"] for r in group.values()])),
+            pct(np.mean([r["fb_iou"] for r in group.values()])),
+        ]
+        table.add(cells)
+    return table
+
+
+def split_table(runs: Sequence[Mapping]) -> Table:
+    """The paper's Table II / III layout: one row per run, every metric."""
+    columns = ["split", "shots", "episodes"] + [label for _, label in METRICS[:7]]
+    table = Table("", columns)
+    for r in runs:
+        cells = [str(r["split"]) + ("" if r.get("fold") is None else f" f{r['fold']}"), str(r["shots"]), str(r["episodes"])]
+        table.add(cells + [pct(r.get(k)) for k, _ in METRICS[:7]])
+    return table
+
+
+def markdown_report(dataset: str, split: str, runs: Sequence[Mapping], config: Mapping) -> str:
+    """``results-*.md``: the table shaped like the paper's (Table I for 10i, else II / III)."""
+    lines = [f"# {dataset} {split}: {config['segmentator']} + {config['scorer']}", ""]
+    if split == "10i":
+        table = fold_table(runs)
+        lines += [table.title, "", table.to_markdown()]
+    else:
+        lines += [split_table(runs).to_markdown()]
+    paper = PAPER.get((dataset, split))
+    if paper:
+        lines += ["", f"Paper (on the real dataset): {paper}."]
+    lines += ["", f"Support mode: {config['support_mode']}; IoU mode: {config['iou_mode']}; seed {config['seed']}."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,113 @@
+"""The ``train-heads`` stage: the quality, angle and width heads on a split's scored episodes.
+
+Samples are the episodes ``score`` wrote for the split (the chosen candidate's
+cached heatmap, or the ground-truth mask with ``heatmap="gt"``); the training
+itself is ``sgcli.grasp.train``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sgcli.datasets.base import Dataset
+from sgcli.datasets.index import build_index
+from sgcli.errors import DataError, SgcliError
+from sgcli.grasp.bins import Bins
+from sgcli.grasp.checkpoint import HeadsCheckpoint
+from sgcli.grasp.heads import HEADS
+from sgcli.grasp.train import Sample, TrainProgress, train_heads
+from sgcli.store.candidates import open_candidates
+from sgcli.store.episodes import read_episodes
+from sgcli.store.layout import CacheLayout, EpisodesKey, HeadsKey, RunLayout
+
+
+@dataclass(frozen=True)
+class TrainHeadsRequest:
+    """One ``train-heads`` run."""
+
+    dataset: Dataset
+    cache: Path
+    split: str = "train"  # whose episodes train the heads
+    preset: str = "cpu"
+    epochs: int = 10  # each head is trained to this many epochs (a checkpoint resumes)
+    heads: tuple[str, ...] = HEADS
+    heatmap: str = "candidate"  # or "gt": the ground-truth mask
+    shots: int = 1  # of the episodes file
+    seed: int = 0  # of the episodes file, and of training
+    segmentator: str = "classic"
+    embedder: str = "handcrafted"
+    out: Path | None = None  # None: the layout's heads file
+    batch_size: int | None = None
+    lr: float | None = None
+    device: str = "cpu"
+
+    @property
+    def run(self) -> RunLayout:
+        return CacheLayout.of(self.cache, self.dataset).run(self.segmentator, self.embedder)
+
+    @property
+    def episodes_key(self) -> EpisodesKey:
+        mode = self.dataset.episode_protocol(self.split).support_mode
+        return EpisodesKey(self.split, None, self.shots, self.seed, mode)
+
+    @property
+    def heads_path(self) -> Path:
+        if self.out is not None:
+            return Path(self.out)
+        return self.run.heads(HeadsKey(self.preset, self.heatmap, self.split, self.shots, self.seed))
+
+
+@dataclass
+class TrainHeadsSummary:
+    path: Path
+    samples: int
+    checkpoint: HeadsCheckpoint
+
+
+def run_train_heads(request: TrainHeadsRequest, progress: TrainProgress | None = None) -> TrainHeadsSummary:
+    """Train (or resume) the request's heads; the checkpoint is written after every epoch."""
+    dataset, run = request.dataset, request.run
+    episodes_path = run.episodes(request.episodes_key)
+    results = read_episodes(episodes_path)
+    if results.attrs.get("dataset") != dataset.name:
+        raise SgcliError(
+            f"{episodes_path}: episodes of {results.attrs.get('dataset')!r}, not {dataset.name}; pass the right --cache"
+        )
+    index = build_index(dataset, dataset.frame_refs(request.split), request.cache)
+    samples = samples_from_episodes(results, request.heatmap, index)
+    out = request.heads_path
+    with open_candidates(run.candidates) as candidates:
+        checkpoint = train_heads(
+            dataset, samples, candidates, out, request.preset, request.epochs, request.heads,
+            request.heatmap, request.device, request.seed, request.batch_size, request.lr, progress,
+            bins=Bins.for_widths(dataset.grasp_width_range), dataset_name=dataset.name,
+        )  # fmt: skip
+    return TrainHeadsSummary(out, len(samples), checkpoint)
+
+
+def samples_from_episodes(episodes, heatmap: str, index) -> list[Sample]:
+    """Training samples of an episodes file; refuses a split whose target classes have no grasps.
+
+    Args:
+        episodes: ``EpisodeResults`` of the train split.
+        heatmap: ``candidate`` (the chosen candidate's cached heatmap) or ``gt``.
+        index: the split's ``InstanceIndex`` (grasp counts per instance).
+    """
+    grasps = {}
+    for f, c, g in zip(index.frame_row, index.class_id, index.n_grasps):
+        key = (index.keys[f], int(c))
+        grasps[key] = grasps.get(key, 0) + int(g)
+    samples = []
+    for e, row in zip(episodes.episodes, episodes.chosen_row):
+        if heatmap == "candidate" and row < 0:
+            continue  # the classifier had nothing to choose: no heatmap to learn from
+        samples.append(Sample(e.query, e.class_id, int(row) if heatmap == "candidate" else -1))
+    if not samples:
+        raise DataError("no training sample: no episode of the split has a chosen candidate")
+    if sum(grasps.get((s.key, s.class_id), 0) for s in samples) == 0:
+        raise DataError(
+            "the training split has no grasps on its target objects (GraspNet rect labels missing?); "
+            "download them or train on another split"
+        )
+    return samples
