@@ -1,0 +1,276 @@
+"""The RGB-D path: objects as what stands above the support plane, and their proposals.
+
+**Objects** are pixels standing more than ``min_height_m`` above the plane
+(toward the camera; 8 mm is well above 1-2 mm Kinect noise). Depth
+discontinuities (neighbours more than ``jump_m`` apart, also across a short
+run of invalid pixels: one object occluding another, :func:`depth_jumps`) are
+cut, a small opening removes noise and the connected regions are the object
+seeds. Invalid depth is common exactly where it matters (mixed pixels at
+object edges, the emitter's shadow beside objects, dark and shiny surfaces):
+invalid pixels near an object join it when their colour is closer to their
+nearest object pixel than to their nearest table pixel (Lab), and seeds grow
+into the rims lower than ``min_height_m`` (hysteresis down to
+``rim_height_m``) and into the above-plane pixels the cut and the opening
+removed (:func:`grow_seeds`). Holes of an object that look like it rather than
+like the table around it (a cup's inside) are filled; a ring's hole, which
+shows the table, is not (:func:`fill_object_holes`). Each region is then split
+where it holds several touching objects (``sgcli.segment.classic.split``).
+
+**Proposals** (:func:`rgbd_candidates`): the plane's inlier pixels (the
+largest proposal, so the paper's filter takes it as the support plane and
+removes it), one mask per object region and, like a real zero-shot
+segmentator's multi-granularity output, lower-scored alternatives: the regions
+before a split, the parts of a colour split that was not clear enough and
+unions of touching regions (in case a cut was wrong, :func:`touching_unions`).
+Scores in (0, 1] combine the region's median height above the plane with its
+convexity (:func:`region_score`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from sgcli.segment.classic.candidates import Candidate
+from sgcli.segment.classic.config import ClassicConfig
+from sgcli.segment.classic.plane import plane_heights, plane_mask
+from sgcli.segment.classic.regions import (
+    colour_gradient,
+    convex_hull,
+    crop_box,
+    kernel,
+    largest_blob,
+    nearest_index,
+    odd,
+    pixel_scale,
+    solidity,
+    to_lab,
+)
+from sgcli.segment.classic.split import split_region
+
+
+def rgbd_candidates(
+    c: ClassicConfig,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    valid: np.ndarray,
+    intrinsics: np.ndarray | None,
+) -> list[Candidate]:
+    """RGB-D proposals: the plane, then object regions (best first), then alternatives.
+
+    Args:
+        rgb: (H, W, 3) uint8; depth: (H, W) float32 metres; valid: (H, W) bool
+            usable depth; intrinsics: (3, 3) or None (a nominal pinhole is used).
+    """
+    h, w = depth.shape
+    scale = pixel_scale(h, w)
+    min_px = max(4, int(c.min_region * h * w))
+    height, plane_fraction = plane_heights(c, depth, valid, intrinsics)
+    hv = np.nan_to_num(height, nan=0.0)
+    in_range = hv < c.max_height_m
+    table = valid & (np.abs(hv) < c.table_band_m)
+    above = valid & (hv > c.min_height_m) & in_range
+    rim = valid & (hv > c.rim_height_m) & in_range
+    jump = depth_jumps(np.where(valid, depth, np.nan).astype(np.float32), c.jump_m, c.jump_gap_px)
+    lab = to_lab(cv2.blur(rgb, (3, 3)), c.lightness_weight)
+
+    # invalid pixels near objects that look like the object rather than the table
+    reach = c.hole_reach * math.hypot(h, w)
+    solid = above & ~jump
+    nan_like = np.zeros((h, w), bool)
+    if solid.any():
+        near_obj, dist = nearest_index(solid)
+        flat_lab = lab.reshape(-1, 3)
+        d_obj = np.linalg.norm(lab - flat_lab[near_obj].reshape(h, w, 3), axis=-1)
+        if table.any():
+            near_tab, _ = nearest_index(table)
+            d_tab = np.linalg.norm(lab - flat_lab[near_tab].reshape(h, w, 3), axis=-1)
+        else:
+            d_tab = np.full((h, w), np.inf, np.float32)
+        nan_like = ~valid & ~jump & (dist <= reach) & (d_obj < c.hole_colour_margin * d_tab)
+
+    # object seeds: connected solid pixels, bridged over object-coloured depth holes
+    side = odd(c.opening_px * scale)
+    core = cv2.morphologyEx(
+        (solid | nan_like).astype(np.uint8), cv2.MORPH_OPEN, kernel(side)
+    ).astype(bool)
+    n_lab, labels = cv2.connectedComponents(core.astype(np.uint8), connectivity=8)
+    n_solid = np.bincount(labels[core & solid], minlength=n_lab)
+    n_all = np.bincount(labels.ravel(), minlength=n_lab)
+    ok = (n_all >= max(4, min_px // 4)) & (n_solid >= max(2, min_px // 8))
+    ok[0] = False
+    labels = np.where(ok[labels], labels, 0).astype(np.int32)
+    if labels.any():
+        labels = grow_seeds(labels, jump, above, rim, nan_like, table, reach, scale)
+    plane = plane_mask(table & (labels == 0), valid, labels > 0, scale)
+
+    candidates: list[Candidate] = [Candidate(plane, max(0.05, min(1.0, plane_fraction)))]
+    regions: list[tuple[np.ndarray, float]] = []  # (mask, score) of primary object regions
+    alternatives: list[tuple[np.ndarray, float]] = []
+    grad = colour_gradient(lab)
+    hull = convex_hull(plane)
+    for lab_id in np.unique(labels[labels > 0]):
+        region = largest_blob(labels == lab_id)
+        if region.sum() < min_px:
+            continue
+        region = fill_object_holes(region, lab, table)
+        parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth)
+        for part in parts:
+            regions.append((part, region_score(c, part, height)))
+        for alt in alts:
+            alternatives.append((alt, c.alternative_factor * region_score(c, alt, height)))
+    if c.alternatives:
+        alternatives.extend(touching_unions(c, regions, height, scale))
+    plane_area = int(plane.sum())
+    ordered = sorted(regions, key=lambda r: -r[1])
+    if c.alternatives:
+        ordered += sorted(alternatives, key=lambda r: -r[1])
+    for mask, score in ordered:
+        if mask.sum() < plane_area:  # the plane stays the largest proposal
+            candidates.append(Candidate(mask, score))
+    return candidates
+
+
+def depth_jumps(depth: np.ndarray, threshold: float, gap: int) -> np.ndarray:
+    """Occlusion boundaries: pixels whose row or column neighbour differs by more than ``threshold``.
+
+    Neighbours across a run of up to ``gap`` invalid pixels count too (a Kinect
+    often drops the mixed pixels at a depth edge), and the run is marked.
+
+    Args:
+        depth: (H, W) float32 metres, NaN invalid.
+
+    Returns:
+        (H, W) bool.
+    """
+    out = np.zeros(depth.shape, bool)
+    invalid = np.isnan(depth)
+    for axis in (0, 1):
+        d = np.moveaxis(depth, axis, 0)
+        bad = np.moveaxis(invalid, axis, 0)
+        o = np.moveaxis(out, axis, 0)
+        n = d.shape[0]
+        for step in range(1, gap + 2):
+            if step >= n:
+                break
+            with np.errstate(invalid="ignore"):
+                hit = np.abs(d[step:] - d[:-step]) > threshold
+            for k in range(1, step):  # the pixels between must all be invalid
+                hit &= bad[k : n - step + k]
+            for k in range(step + 1):
+                o[k : n - step + k] |= hit
+    return out
+
+
+def grow_seeds(
+    labels: np.ndarray,
+    jump: np.ndarray,
+    above: np.ndarray,
+    rim: np.ndarray,
+    nan_like: np.ndarray,
+    table: np.ndarray,
+    reach: float,
+    scale: float,
+) -> np.ndarray:
+    """Grow object seeds into the pixels the seeds left out that belong to objects.
+
+    Joined to the nearest seed within ``reach`` pixels: above-plane pixels cut
+    away as boundaries or noise, object-coloured invalid pixels, and rim pixels
+    (lower than ``min_height_m`` but above ``rim_height_m``) connected to a seed.
+
+    Args:
+        labels: (H, W) int32 seed ids, 0 = none; the masks are (H, W) bool.
+
+    Returns:
+        (H, W) int32 grown ids.
+    """
+    seeds = labels > 0
+    near, dist = nearest_index(seeds)
+    side = odd(3 * scale)
+    rim = cv2.morphologyEx((rim & ~jump).astype(np.uint8), cv2.MORPH_OPEN, kernel(3))
+    n_rim, rim_lab = cv2.connectedComponents(rim | seeds.astype(np.uint8), connectivity=8)
+    touched = np.zeros(n_rim, bool)
+    touched[rim_lab[seeds]] = True
+    touched[0] = False
+    join = ~seeds & (dist <= reach) & (above | nan_like | touched[rim_lab])
+    grown = labels.copy()
+    grown[join] = labels.ravel()[near[join]]
+    # close pinholes inside each object (e.g. specular spots the colour test left out)
+    closed = cv2.morphologyEx(grown.astype(np.float32), cv2.MORPH_CLOSE, kernel(side))
+    fill = (grown == 0) & ~table & (closed > 0)
+    fill &= cv2.dilate(grown.astype(np.float32), kernel(side)) == closed
+    grown[fill] = closed[fill].astype(np.int32)
+    return grown
+
+
+def fill_object_holes(region: np.ndarray, lab: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Fill the holes of a region that look like the region rather than the table around it.
+
+    A cup's inside or a box's shadowed hollow reads as table height but has
+    the object's colour; a ring's hole shows the table.
+
+    Args:
+        region: (H, W) bool; lab: (H, W, 3) weighted Lab; table: (H, W) bool plane pixels.
+    """
+    ys, xs = crop_box(region, 4)
+    sub = region[ys, xs]
+    inv = (~sub).astype(np.uint8)
+    n, holes = cv2.connectedComponents(inv, connectivity=4)
+    outside = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+    inner = np.ones(n, bool)
+    inner[outside] = False
+    inner[0] = False
+    if not inner.any():
+        return region
+    filled = sub | inner[holes]
+    crop_lab = lab[ys, xs]
+    ring = cv2.dilate(filled.astype(np.uint8), kernel(5)).astype(bool) & ~filled
+    ring &= table[ys, xs]
+    if not ring.any():
+        return region
+    obj_colour = crop_lab[sub].mean(axis=0)
+    tab_colour = crop_lab[ring].mean(axis=0)
+    out = region.copy()
+    for i in np.flatnonzero(inner):
+        hole = holes == i
+        colour = crop_lab[hole].mean(axis=0)
+        if np.linalg.norm(colour - obj_colour) < np.linalg.norm(colour - tab_colour):
+            out[ys, xs] |= hole
+    return out
+
+
+def region_score(c: ClassicConfig, mask: np.ndarray, height: np.ndarray) -> float:
+    """Confidence in (0, 1]: height contrast above the plane times convexity.
+
+    Args:
+        mask: (H, W) bool; height: (H, W) float32 metres, NaN unknown.
+    """
+    values = height[mask]
+    values = values[np.isfinite(values)]
+    med = float(np.median(values)) if len(values) else 0.0
+    contrast = 1.0 - math.exp(-max(med, 0.0) / (2.0 * c.min_height_m))
+    return float(np.clip(contrast * math.sqrt(solidity(mask)), 0.01, 1.0))
+
+
+def touching_unions(
+    c: ClassicConfig, regions: list[tuple[np.ndarray, float]], height: np.ndarray, scale: float
+) -> list[tuple[np.ndarray, float]]:
+    """Unions of touching region pairs, as alternative proposals."""
+    if len(regions) < 2:
+        return []
+    side = odd(3 * scale)
+    grown = [cv2.dilate(m.astype(np.uint8), kernel(side)).astype(bool) for m, _ in regions]
+    boxes = [cv2.boundingRect(g.astype(np.uint8)) for g in grown]
+    out = []
+    for i in range(len(regions)):
+        for j in range(i + 1, len(regions)):
+            (xi, yi, wi, hi), (xj, yj, wj, hj) = boxes[i], boxes[j]
+            if xi > xj + wj or xj > xi + wi or yi > yj + hj or yj > yi + hi:
+                continue
+            if not (grown[i] & regions[j][0]).any():
+                continue
+            union = regions[i][0] | regions[j][0]
+            out.append((union, c.alternative_factor * region_score(c, union, height)))
+    return out
