@@ -3,8 +3,8 @@
 Compares, on the same pairs (GraspNet-size rectangles on a 1280 x 720 frame,
 openings 10-150 px, jaws 0.3-0.7 of the opening):
 
-- ``exact``: :func:`sgcli.grasp.geometry.rect_iou` (vectorised polygon clipping);
-- ``raster``: :func:`sgcli.grasp.geometry.raster_iou` (GG-CNN's pixel counting,
+- ``exact``: :func:`sgcli.geometry.exact_iou.rect_iou` (vectorised polygon clipping);
+- ``raster``: :func:`sgcli.geometry.raster.raster_iou` (GG-CNN's pixel counting,
   vectorised row spans);
 - ``ggcnn-loop``: GG-CNN's own procedure, a Python loop over pairs that
   rasterises both polygons (skimage.draw.polygon's rule, transcribed here:
@@ -38,7 +38,8 @@ import shapely
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from sgcli.grasp import geometry  # noqa: E402
+from sgcli.geometry.exact_iou import rect_iou  # noqa: E402
+from sgcli.geometry.raster import raster_iou  # noqa: E402
 from sgcli.structures.rectangles import to_corners, wrap_angle  # noqa: E402
 
 FRAME_W, FRAME_H = 1280, 720
@@ -153,8 +154,8 @@ def main() -> None:
     for name in ("uniform", "clustered"):
         pred, gt = scene(name, args.n, args.seed)
         loop_n = args.loop_pairs or args.n
-        t_exact, exact = best_time(args.repeats, geometry.rect_iou, pred, gt)
-        t_raster, raster = best_time(args.repeats, geometry.raster_iou, pred, gt)
+        t_exact, exact = best_time(args.repeats, rect_iou, pred, gt)
+        t_raster, raster = best_time(args.repeats, raster_iou, pred, gt)
         t_shapely, ref = best_time(args.repeats, shapely_iou, pred, gt)
         loops = []
         for label, polygon in polygons:

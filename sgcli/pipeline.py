@@ -24,8 +24,8 @@ from sgcli.errors import DataError
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import prototype, rank
 from sgcli.fewshot.registry import build_embedder
+from sgcli.geometry.camera import reproject
 from sgcli.grasp.decode import mask_axis_grasp
-from sgcli.grasp.geometry import reproject
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.segment.registry import build_segmentator

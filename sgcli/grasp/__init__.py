@@ -1,1 +1,4 @@
-"""Grasp geometry, ground-truth heatmaps, heads and decoding."""
+"""Ground-truth heatmaps, the three grasp heads, their training and decoding.
+
+Rectangle geometry (IoU, matching, reprojection) lives in :mod:`sgcli.geometry`.
+"""

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from sgcli.geometry.camera import mm_to_pixels
 from sgcli.grasp.bins import Bins
-from sgcli.grasp.geometry import mm_to_pixels
 from sgcli.grasp.targets import WorkGrid, centre_depth
 from sgcli.structures.rectangles import wrap_angle
 

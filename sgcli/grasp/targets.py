@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from sgcli.geometry.camera import pixels_to_mm
 from sgcli.grasp.bins import Bins
-from sgcli.grasp.geometry import pixels_to_mm
 from sgcli.structures import rectangles
 
 MAX_GRASPS_PER_OBJECT = 300

@@ -1,4 +1,4 @@
-"""A_sem and A_semGR (METHOD.md section 3), with the geometry module's tests.
+"""A_sem and A_semGR (METHOD.md section 3), with the tests of :mod:`sgcli.geometry.matching`.
 
 - A_sem: the predicted grasp centre lies inside at least one ground-truth
   grasp rectangle of the target object(s).
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sgcli.grasp.geometry import any_match, point_in_any
+from sgcli.geometry.matching import any_match, point_in_any
 
 
 def grasp_hits(

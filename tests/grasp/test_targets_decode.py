@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from sgcli.geometry.matching import any_match, point_in_any
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.decode import decode_grasp
-from sgcli.grasp.geometry import any_match, point_in_any
 from sgcli.grasp.targets import WorkGrid, grasp_targets, grasp_widths
 
 

@@ -1,0 +1,136 @@
+"""Grasp matching: A_semGR's and A_sem's rules (METHOD.md section 3).
+
+- :func:`angle_difference`, :func:`grasp_matches`, :func:`any_match`:
+  A_semGR: IoU > 0.25 (exact, :mod:`sgcli.geometry.exact_iou`, or GG-CNN's
+  raster, :mod:`sgcli.geometry.raster`) and angle difference < 30 degrees
+  modulo 180 degrees.
+- :func:`points_in_rects`, :func:`point_in_any`: A_sem (the predicted centre
+  inside a ground-truth rectangle, boundary included).
+
+Decisions are strict comparisons with a margin of :data:`DECISION_EPS`
+against rounding: an IoU of exactly 0.25 or an angle difference of exactly
+30 degrees, computed as 0.25 plus or 30 degrees minus a last-bit error, is
+not a match. A non-finite rectangle has a NaN IoU, which never matches
+(``NaN > 0.25`` is false), and contains no point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sgcli.geometry._input import _as_rect, _as_rects
+from sgcli.geometry.exact_iou import rect_iou
+from sgcli.geometry.raster import raster_iou
+
+#: Margin of the strict decisions (IoU > threshold, angle < threshold) and of
+#: the boundary-inclusive containment tests, against floating-point rounding.
+DECISION_EPS = 1e-9
+
+
+# --------------------------------------------------------------------------------------
+# angles and matching
+
+
+def angle_difference(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
+    """Angle between two grasp orientations, modulo pi (a grasp turned by pi is the same).
+
+    Args:
+        a, b: angles in radians, any broadcastable shapes.
+
+    Returns:
+        float64 array in [0, pi/2] (89 vs -89 degrees -> 2 degrees, 0 vs 180 -> 0).
+    """
+    diff = np.mod(np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)), math.pi)
+    return np.minimum(diff, math.pi - diff)
+
+
+def grasp_matches(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    iou_threshold: float = 0.25,
+    angle_threshold: float = math.radians(30),
+    mode: str = "exact",
+    shape: tuple[int, int] | None = None,
+) -> np.ndarray:
+    """Which ground-truth grasps a predicted grasp matches (A_semGR's rule).
+
+    A match is ``IoU > iou_threshold`` and ``angle_difference < angle_threshold``
+    (both strict, with a :data:`DECISION_EPS` margin against rounding).
+
+    Args:
+        pred: (5,) predicted rectangle.
+        gt: (N, 5) ground-truth rectangles.
+        iou_threshold: IoU to exceed.
+        angle_threshold: angle difference in radians to stay below.
+        mode: ``"exact"`` (polygon IoU, the default) or ``"raster"`` (GG-CNN's
+            pixel counting, :func:`raster_iou`).
+        shape: ``(H, W)`` for the raster mode (None: GG-CNN's unclipped canvas).
+
+    Returns:
+        (N,) bool.
+    """
+    pred = _as_rect(pred, "pred")
+    gt = _as_rects(gt, "gt")
+    if mode not in ("exact", "raster"):
+        raise ValueError(f"grasp_matches: mode must be 'exact' or 'raster', got {mode!r}")
+    with np.errstate(invalid="ignore"):
+        close = angle_difference(pred[2], gt[:, 2]) < angle_threshold - DECISION_EPS
+    out = np.zeros(len(gt), dtype=bool)
+    idx = np.flatnonzero(close)
+    if len(idx) == 0:
+        return out
+    if mode == "exact":
+        iou = rect_iou(pred, gt[idx])
+    else:
+        iou = raster_iou(pred, gt[idx], shape)
+    with np.errstate(invalid="ignore"):
+        out[idx] = iou > iou_threshold + DECISION_EPS
+    return out
+
+
+def any_match(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    iou_threshold: float = 0.25,
+    angle_threshold: float = math.radians(30),
+    mode: str = "exact",
+    shape: tuple[int, int] | None = None,
+) -> bool:
+    """Whether a predicted grasp matches at least one ground-truth grasp (A_semGR)."""
+    return bool(grasp_matches(pred, gt, iou_threshold, angle_threshold, mode, shape).any())
+
+
+# --------------------------------------------------------------------------------------
+# containment
+
+
+def points_in_rects(points: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Which rectangles contain which points, boundary included.
+
+    Args:
+        points: (P, 2) pixel points ``(x, y)`` (or (2,)).
+        rects: (N, 5) rectangles.
+
+    Returns:
+        (P, N) bool; False for non-finite points or rectangles.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    rects = _as_rects(rects, "rects")
+    x, y, theta, w, h = rects.T
+    dx = pts[:, None, 0] - x[None, :]
+    dy = pts[:, None, 1] - y[None, :]
+    along_u = dx * np.cos(theta)[None, :] - dy * np.sin(theta)[None, :]
+    along_v = dx * np.sin(theta)[None, :] + dy * np.cos(theta)[None, :]
+    tol = DECISION_EPS * (1.0 + np.abs(x) + np.abs(y) + np.abs(w) + np.abs(h))[None, :]
+    with np.errstate(invalid="ignore"):
+        return (np.abs(along_u) <= w[None, :] / 2 + tol) & (np.abs(along_v) <= h[None, :] / 2 + tol)
+
+
+def point_in_any(point: np.ndarray, rects: np.ndarray) -> bool:
+    """Whether a point ``(x, y)`` lies in at least one rectangle (A_sem), boundary included."""
+    pt = np.asarray(point, dtype=np.float64)
+    if pt.size != 2:
+        raise ValueError(f"point_in_any: expected one point (x, y), got shape {pt.shape}")
+    return bool(points_in_rects(pt.reshape(1, 2), rects).any())
