@@ -1,10 +1,18 @@
-"""The dataset registry: name -> reader class (one line per dataset)."""
+"""The dataset registry: name -> reader class (one line per dataset).
+
+A reader's options are its constructor's parameters after ``root``
+(``sgcli._registry`` states the rules). :func:`open_dataset` is the
+registry's front door: the CLI passes all of its dataset options (``--camera``
+to OCID too), each reader gets its own, and a name no reader takes is a
+:class:`~sgcli.errors.ConfigError`.
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
+from sgcli._registry import select_options
 from sgcli.datasets.base import Dataset
 from sgcli.datasets.graspnet import GraspNetDataset
 from sgcli.datasets.ocid import OcidDataset
@@ -19,20 +27,24 @@ DATASETS: dict[str, type[Dataset]] = {
 ROOT_ENV = {"graspnet": "GRASPNET_ROOT", "ocid": "OCID_ROOT"}
 
 
-def open_dataset(
-    name: str, root: Path, camera: str | None = None, split_file: Path | None = None
-) -> Dataset:
+def open_dataset(name: str, root: Path, **options) -> Dataset:
     """Build the reader registered under ``name``.
 
-    ``camera`` applies to datasets recorded with several cameras (GraspNet) and
-    is ignored by the others.
+    Args:
+        name: a key of ``DATASETS``.
+        root: the dataset's root folder.
+        options: the reader's keyword options (GraspNet: ``camera``,
+            ``split_file``; OCID: ``split_file``); None keeps the reader's
+            default, and an option only another reader takes (``camera`` for
+            OCID, recorded with one camera) is dropped.
+
+    Raises:
+        ConfigError: an unknown dataset, or an option no reader takes.
     """
     if name not in DATASETS:
         raise ConfigError(f"unknown dataset {name!r}; choose one of {', '.join(DATASETS)}")
-    reader = DATASETS[name]
-    if reader.cameras and camera is not None:
-        return reader(root, camera=camera, split_file=split_file)
-    return reader(root, split_file=split_file)
+    own = select_options("dataset", name, DATASETS, options)
+    return DATASETS[name](root, **{k: v for k, v in own.items() if v is not None})
 
 
 def resolve_root(name: str, root: Path | None) -> Path:

@@ -22,6 +22,13 @@ class Embedder(ABC):
     input_size: int = 224
     #: feature dimension
     dim: int = 0
+    #: Whether ``sgcli.fewshot.finetune`` can fine-tune it on an episode's supports
+    #: (``score --finetune-steps``). An embedder that says True provides ``model``
+    #: (a ``torch.nn.Module`` mapping (N, 3, S, S) float32 crops normalised by
+    #: ``_mean`` and ``_std``, (1, 3, 1, 1) tensors, to (N, D) features), the
+    #: ``device`` it runs on, and an ``embed`` that reads ``model``, so that a
+    #: shallow copy with a tuned ``model`` embeds with the tuned weights.
+    finetunable: bool = False
 
     @abstractmethod
     def config(self) -> dict:

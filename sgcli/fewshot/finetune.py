@@ -67,7 +67,7 @@ def finetuned(
         support_crops: (k, S, S, 3) uint8 masked crops of the target.
         negative_crops: (m, S, S, 3) uint8 masked crops of other objects (m >= 1).
     """
-    if not hasattr(embedder, "model"):
+    if not embedder.finetunable:
         raise ConfigError(f"--finetune-steps needs a ViT scorer (pmf or dino), not {embedder.name}")
     if len(negative_crops) == 0:
         raise ConfigError("fine-tuning needs negatives: the support images show no other labelled object")

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import math
 import re
 from dataclasses import dataclass
@@ -41,6 +40,7 @@ import torch
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, SgcliError
 from sgcli.fewshot.base import Embedder, l2_normalise
+from sgcli.store.digest import checkpoint_digest, state_sha256
 
 #: arch -> (embed dim, patch size, heads); all are 12 blocks deep with MLP ratio 4
 ARCHS: dict[str, tuple[int, int, int]] = {
@@ -55,6 +55,9 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 #: ProtoNet's initial cosine-classifier parameters (PMF), used when a file lacks them
 PMF_SCALE_CLS, PMF_BIAS = 10.0, 0.0
 DEFAULT_INPUT = {"pmf": 128, "dino": 224}
+
+#: hex digits of the checkpoint SHA-256 kept in ``config()``
+_SHA_DIGITS = 16
 
 _PMF_HINT = "pass --checkpoint PATH (PMF's best.pth or DINO's dino_deitsmall16_pretrain.pth)"
 
@@ -230,29 +233,6 @@ def load_dino_checkpoint(path: Path) -> dict[str, torch.Tensor]:
     return _float32(state)
 
 
-def file_digest(path: Path) -> dict:
-    """Name, size and a short sha256 of a checkpoint file (for the cache's config hash)."""
-    path = Path(path)
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return {
-        "checkpoint": path.name,
-        "checkpoint_bytes": path.stat().st_size,
-        "checkpoint_sha256": h.hexdigest()[:16],
-    }
-
-
-def state_digest(state: dict[str, torch.Tensor]) -> str:
-    """A short sha256 of a state dict's names and float32 values (for in-memory models)."""
-    h = hashlib.sha256()
-    for k in sorted(state):
-        h.update(k.encode())
-        h.update(state[k].detach().float().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()[:16]
-
-
 # ---- model --------------------------------------------------------------------------------------
 
 
@@ -390,6 +370,8 @@ def vit_from_state(
 class _VitEmbedder(Embedder):
     """CLS features of a ViT on ImageNet-normalised masked crops."""
 
+    finetunable = True
+
     def __init__(self, config: VitConfig, model: torch.nn.Module | None = None) -> None:
         if config.batch_size < 1:
             raise ConfigError(f"--batch-size must be >= 1, got {config.batch_size}")
@@ -400,11 +382,14 @@ class _VitEmbedder(Embedder):
             path = Path(config.checkpoint)
             state = self._load_state(path)
             model, self.arch = vit_from_state(state, self.input_size, config.arch, path)
-            self._digest = file_digest(path)
+            self._digest = checkpoint_digest(path, _SHA_DIGITS)
         else:
             state = model.state_dict()
             self.arch = config.arch or _arch_of(state)
-            self._digest = {"checkpoint": None, "weights_sha256": state_digest(state)}
+            self._digest = {
+                "checkpoint": None,
+                "weights_sha256": state_sha256(state, typed=False)[:_SHA_DIGITS],
+            }
         self.model = model.to(self.device).eval()
         self.dim = int(getattr(model, "num_features", 0) or self._probe_dim())
         self._mean = torch.tensor(IMAGENET_MEAN, device=self.device).view(1, 3, 1, 1)

@@ -1,8 +1,12 @@
 """The segmentator registry: name -> builder (one line per backend).
 
-Builders take keyword options (the CLI passes all of its segmentator options;
-each builder reads its own) and the dataset, and import their backend lazily
-so that ``sgcli --help`` does not import torch.
+A builder takes the dataset and keyword options (every option it reads is in
+its signature; ``sgcli._registry`` states the rules), and imports its backend
+lazily so that ``sgcli --help`` does not import torch. Every builder takes
+``device``, so that one call fits every backend; the CPU-only ones ignore it.
+:func:`build_segmentator` is the registry's front door: the CLI passes all of
+its segmentator options, each backend gets its own, and a name no backend
+takes is a :class:`~sgcli.errors.ConfigError`.
 """
 
 from __future__ import annotations
@@ -10,29 +14,59 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from sgcli._registry import checked_builders, select_options
 from sgcli.datasets.base import Dataset
 from sgcli.errors import ConfigError
 from sgcli.segment.base import Segmentator
 
 
-def build_sam(dataset: Dataset, *, sam_checkpoint: Path | None = None, **options) -> Segmentator:
+def build_sam(
+    dataset: Dataset | None,
+    *,
+    sam_checkpoint: Path | None = None,
+    model: str | None = None,
+    points_per_side: int | None = None,
+    points_per_batch: int | None = None,
+    pred_iou_thresh: float | None = None,
+    stability_score_thresh: float | None = None,
+    stability_score_offset: float | None = None,
+    box_nms_thresh: float | None = None,
+    mask_threshold: float | None = None,
+    device: str | None = None,
+) -> Segmentator:
+    """SAM's automatic mask generation; an option left None keeps ``SamConfig``'s default."""
     from sgcli.segment.sam import SamConfig, SamSegmentator
 
-    fields = SamConfig.__dataclass_fields__
-    return SamSegmentator(
-        SamConfig(checkpoint=sam_checkpoint, **{k: v for k, v in options.items() if k in fields and v is not None})
-    )
+    settings = {
+        "model": model,
+        "points_per_side": points_per_side,
+        "points_per_batch": points_per_batch,
+        "pred_iou_thresh": pred_iou_thresh,
+        "stability_score_thresh": stability_score_thresh,
+        "stability_score_offset": stability_score_offset,
+        "box_nms_thresh": box_nms_thresh,
+        "mask_threshold": mask_threshold,
+        "device": device,
+    }
+    given = {k: v for k, v in settings.items() if v is not None}
+    return SamSegmentator(SamConfig(checkpoint=sam_checkpoint, **given))
 
 
-def build_classic(dataset: Dataset, **options) -> Segmentator:
+def build_classic(dataset: Dataset | None, *, device: str | None = None) -> Segmentator:
+    """The embedded RGB-D segmentator (no weights); it runs on the CPU whatever ``device`` says."""
     from sgcli.segment.classic import ClassicConfig, ClassicSegmentator
 
     return ClassicSegmentator(ClassicConfig())
 
 
 def build_coco_json(
-    dataset: Dataset, *, predictions: Path | None = None, images_json: Path | None = None, **options
+    dataset: Dataset | None,
+    *,
+    predictions: Path | None = None,
+    images_json: Path | None = None,
+    device: str | None = None,
 ) -> Segmentator:
+    """Masks of a COCO results file, matched to ``dataset``'s frames; ``device`` is ignored."""
     from sgcli.segment.coco_json import CocoJsonSegmentator
 
     if predictions is None:
@@ -40,14 +74,22 @@ def build_coco_json(
     return CocoJsonSegmentator(predictions, dataset, images_json)
 
 
-SEGMENTATORS: dict[str, Callable[..., Segmentator]] = {
-    "sam": build_sam,
-    "classic": build_classic,
-    "coco-json": build_coco_json,
-}
+SEGMENTATORS: dict[str, Callable[..., Segmentator]] = checked_builders(
+    "segmentator",
+    {
+        "sam": build_sam,
+        "classic": build_classic,
+        "coco-json": build_coco_json,
+    },
+)
 
 
-def build_segmentator(name: str, dataset: Dataset, **options) -> Segmentator:
+def build_segmentator(name: str, dataset: Dataset | None, **options) -> Segmentator:
+    """The segmentator registered as ``name``, built with the options it takes.
+
+    Options another backend takes are dropped (the CLI passes all of its
+    segmentator options); a name that no backend takes is a ConfigError.
+    """
     if name not in SEGMENTATORS:
         raise ConfigError(f"unknown segmentator {name!r}; choose one of {', '.join(SEGMENTATORS)}")
-    return SEGMENTATORS[name](dataset, **options)
+    return SEGMENTATORS[name](dataset, **select_options("segmentator", name, SEGMENTATORS, options))

@@ -51,7 +51,6 @@ releases it (``sam_vit_h_4b8939.pth``, ``sam_vit_l_0b3195.pth``,
 from __future__ import annotations
 
 import functools
-import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,6 +71,7 @@ from torchvision.ops.boxes import batched_nms
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError
 from sgcli.segment.base import Segmentator
+from sgcli.store.digest import checkpoint_digest, state_sha256
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.frame import Frame
 from sgcli.structures.proposals import Proposals, heatmap_shape, quantise_heatmap
@@ -176,18 +176,15 @@ class SamSegmentator(Segmentator):
         if self._weights is None:
             path = self.settings.checkpoint
             if path is not None and Path(path).is_file():
-                path = Path(path)
                 self._weights = {
                     "model": self.settings.model,
-                    "checkpoint": path.name,
-                    "checkpoint_bytes": path.stat().st_size,
-                    "checkpoint_sha256": file_sha256(path)[:_SHA_DIGITS],
+                    **checkpoint_digest(path, _SHA_DIGITS),
                 }
             else:  # a model given in memory: name what it is and hash its tensors
                 self._weights = {
                     "model": model_type(self.model),
                     "checkpoint": None,
-                    "weights_sha256": state_dict_sha256(self.model)[:_SHA_DIGITS],
+                    "weights_sha256": state_sha256(self.model.state_dict(), typed=True)[:_SHA_DIGITS],
                 }
         return dict(self._weights)
 
@@ -597,31 +594,6 @@ def model_type(model: torch.nn.Module) -> str:
         if width == model_width:
             return name
     return f"custom-{width}"
-
-
-@functools.lru_cache(maxsize=8)
-def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def file_sha256(path: Path) -> str:
-    """Hex SHA-256 of a file (remembered per path, size and modification time)."""
-    stat = Path(path).stat()
-    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
-
-
-def state_dict_sha256(model: torch.nn.Module) -> str:
-    """Hex SHA-256 of a model's tensors (names, dtypes, shapes and values)."""
-    digest = hashlib.sha256()
-    for key, value in sorted(model.state_dict().items()):
-        tensor = value.detach().cpu().contiguous()
-        digest.update(f"{key}:{tensor.dtype}:{tuple(tensor.shape)};".encode())
-        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
-    return digest.hexdigest()
 
 
 def _unknown_model(model: str) -> str:
