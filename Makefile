@@ -104,7 +104,7 @@ ocid: $(STAMP) check-ocid
 	$(SGCLI) train-heads ocid $(OC) --split object-train --segmentator sam --scorer pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
 	$(SGCLI) score ocid $(OC) --split object --shots 1 $(PMF)
 	$(SGCLI) evaluate ocid $(OC) --split object --shots 1 --segmentator sam --scorer pmf --device $(DEVICE) \
-	  --heads $(CACHE)/ocid/sam+pmf/heads-$(HEADS_PRESET).pt
+	  --heads $(CACHE)/ocid/sam+pmf/heads-$(HEADS_PRESET)-object-train.pt
 
 paper: graspnet10i graspnet-grasp ocid
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import sgcli
 
-FOUNDATION = {"errors", "device", "structures", "geometry", "store"}
+FOUNDATION = {"errors", "_registry", "device", "structures", "geometry", "store"}
 DOMAIN = {"datasets", "segment", "fewshot", "grasp", "metrics"}
 
 #: package -> the sgcli packages it may import (besides itself)
@@ -19,6 +19,7 @@ ALLOWED: dict[str, set[str]] = {
     "__init__": {"pipeline", "support", "structures"},
     "__main__": {"cli"},
     "errors": set(),
+    "_registry": {"errors"},
     "device": {"errors"},
     "structures": {"errors"},
     "geometry": {"errors", "structures"},

@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from sgcli.datasets.base import Dataset, EpisodeProtocol
-from sgcli.datasets.index import InstanceIndex, Progress, build_index
+from sgcli.datasets.index import InstanceIndex, build_index
 from sgcli.errors import ConfigError
 from sgcli.structures.episodes import SUPPORT_MODES, Episode
+from sgcli.structures.progress import Progress
 from sgcli.structures.supports import SupportRef
 
 

@@ -15,7 +15,7 @@ start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,9 +26,9 @@ import numpy as np
 from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo
 from sgcli.store.atomic import atomic_h5
 from sgcli.store.layout import CacheLayout
+from sgcli.structures.progress import Progress
 
 SCHEMA = "sgcli.index/1"
-Progress = Callable[[int, int], None]
 _COLUMNS = ("instance_id", "class_id", "area", "n_grasps")
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from sgcli.datasets.base import Dataset
-from sgcli.datasets.index import Progress, build_index
+from sgcli.datasets.index import build_index
+from sgcli.structures.progress import Progress
 
 
 @dataclass

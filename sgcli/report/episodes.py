@@ -224,7 +224,7 @@ class EpisodeDetails:
         )
 
     def figure(self, scale: float | None = None, seed: int = 0) -> np.ndarray:
-        """The picture (``sgcli.viz.episode_figure``): the chosen, the top-5 and the best candidate labelled."""
+        """The picture (``sgcli.report.drawing.episode_figure``): the chosen, the top-5 and the best candidate labelled."""
         top = {row - self.first_row: s for row, s in self.row.get("top") or []}
         keep = set(top) | {self.chosen, self.best}
         labels = [

@@ -25,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.datasets.base import Dataset
 from sgcli.errors import DataError
 from sgcli.segment.base import Segmentator
 from sgcli.structures import rle as rle_utils
-from sgcli.structures.frame import Frame
+from sgcli.structures.frame import Frame, FrameFiles
 from sgcli.structures.proposals import Proposals, heatmap_shape, soft_heatmap
 
 
@@ -48,7 +47,7 @@ class CocoJsonSegmentator(Segmentator):
     name = "coco-json"
 
     def __init__(
-        self, predictions: Path, dataset: Dataset, images_json: Path | None = None
+        self, predictions: Path, dataset: FrameFiles, images_json: Path | None = None
     ) -> None:
         self.predictions = Path(predictions)
         data = _load_json(self.predictions, "predictions file")
@@ -104,7 +103,7 @@ class CocoJsonSegmentator(Segmentator):
         self._digest = hashlib.sha256(self.predictions.read_bytes()).hexdigest()[:16]
 
     @staticmethod
-    def _frame_names(dataset: Dataset) -> dict[str, str]:
+    def _frame_names(dataset: FrameFiles) -> dict[str, str]:
         """Relative rgb path and key of every frame -> its key."""
         names = {}
         for ref in dataset.frame_refs():

@@ -15,13 +15,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from sgcli._registry import checked_builders, select_options
-from sgcli.datasets.base import Dataset
 from sgcli.errors import ConfigError
 from sgcli.segment.base import Segmentator
+from sgcli.structures.frame import FrameFiles
 
 
 def build_sam(
-    dataset: Dataset | None,
+    dataset: FrameFiles | None,
     *,
     sam_checkpoint: Path | None = None,
     model: str | None = None,
@@ -52,7 +52,7 @@ def build_sam(
     return SamSegmentator(SamConfig(checkpoint=sam_checkpoint, **given))
 
 
-def build_classic(dataset: Dataset | None, *, device: str | None = None) -> Segmentator:
+def build_classic(dataset: FrameFiles | None, *, device: str | None = None) -> Segmentator:
     """The embedded RGB-D segmentator (no weights); it runs on the CPU whatever ``device`` says."""
     from sgcli.segment.classic import ClassicConfig, ClassicSegmentator
 
@@ -60,7 +60,7 @@ def build_classic(dataset: Dataset | None, *, device: str | None = None) -> Segm
 
 
 def build_coco_json(
-    dataset: Dataset | None,
+    dataset: FrameFiles | None,
     *,
     predictions: Path | None = None,
     images_json: Path | None = None,
@@ -84,7 +84,7 @@ SEGMENTATORS: dict[str, Callable[..., Segmentator]] = checked_builders(
 )
 
 
-def build_segmentator(name: str, dataset: Dataset | None, **options) -> Segmentator:
+def build_segmentator(name: str, dataset: FrameFiles | None, **options) -> Segmentator:
     """The segmentator registered as ``name``, built with the options it takes.
 
     Options another backend takes are dropped (the CLI passes all of its

@@ -13,6 +13,7 @@ Conventions (all datasets, after reading):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -112,3 +113,14 @@ class FrameSource(Protocol):
     """Anything that reads frames by key: a dataset reader (``sgcli.datasets.base.Dataset``)."""
 
     def load(self, key: str) -> Frame: ...
+
+
+class FrameFiles(Protocol):
+    """A dataset's frame files, for backends that match frames by file name (``coco-json``):
+    ``sgcli.datasets.base.Dataset`` is one."""
+
+    root: Path
+
+    def frame_refs(self, split: str | None = None, fold: int | None = None) -> list: ...
+
+    def rgb_path(self, key: str) -> Path: ...

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -15,6 +17,7 @@ from sgcli.fewshot.vit import PmfEmbedder, VitConfig, build_vit
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
 from sgcli.stages.propose import ProposeRequest, run_propose
+from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
 from sgcli.stages.score import ScoreRequest, run_score
 from sgcli.store.episodes import read_episodes
 
@@ -50,5 +53,15 @@ def test_score_with_finetuning(synth_root, embedder, tmp_path):
     a, b = read_episodes(plain.episodes_path), read_episodes(tuned.episodes_path)
     assert [e.query for e in a.episodes] == [e.query for e in b.episodes]
     assert not np.allclose(a.similarity, b.similarity)
+    # evaluate reads the fine-tuned episodes, into files of their own
+    evaluated = {}
+    for steps in (0, 2):
+        request = EvaluateRequest(dataset, tmp_path, "train", embedder="pmf", finetune_steps=steps)
+        (run,), results_json = run_evaluate(request)
+        assert run.episodes == 3 and run.extra["episodes_h5"] == str((tuned if steps else plain).episodes_path)
+        assert json.loads(results_json.read_text())["config"]["finetune_steps"] == steps
+        evaluated[steps] = (run.episodes_file, results_json)
+    assert evaluated[0][0] != evaluated[2][0] and evaluated[0][1] != evaluated[2][1]
+    assert evaluated[2][0].endswith("-ft2.jsonl")
     with pytest.raises(ConfigError, match="ViT scorer"):
         run_score(ScoreRequest(dataset, HandcraftedEmbedder(), finetune=FinetuneConfig(steps=1), **kwargs))

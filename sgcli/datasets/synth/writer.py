@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from sgcli.datasets.synth.geometry import make_geometry
 from sgcli.datasets.synth.objects import make_instance
 from sgcli.datasets.synth.scenes import compose_scenes
 from sgcli.errors import ConfigError
+from sgcli.structures.progress import Progress
 
 MARKER = "SYNTH.json"
 CAMERA = "kinect"
@@ -104,7 +104,7 @@ def _splits(config: SynthConfig, classes: list[ClassDef]) -> dict[str, SplitDef]
 
 
 def generate_synthetic(
-    root: Path, config: SynthConfig, progress: Callable[[int, int], None] | None = None
+    root: Path, config: SynthConfig, progress: Progress | None = None
 ) -> SynthSummary:
     """Write ``config.scenes`` x ``config.frames`` synthetic frames in the GraspNet-1B layout.
 
@@ -140,7 +140,7 @@ def _write(
     config: SynthConfig,
     classes: list[ClassDef],
     scenes: list[list[int]],
-    progress: Callable[[int, int], None] | None,
+    progress: Progress | None,
 ) -> SynthSummary:
     total = config.scenes * config.frames
     done = grasps = written = 0
