@@ -23,7 +23,7 @@ SAM_MODEL ?= vit_h
 GN := --root $(GRASPNET_ROOT) --cache $(CACHE)
 OC := --root $(OCID_ROOT) --cache $(CACHE)
 SAM := --segmentator sam
-PMF := --segmentator sam --scorer pmf --checkpoint $(PMF_CKPT) --device $(DEVICE)
+PMF := --segmentator sam --embedder pmf --checkpoint $(PMF_CKPT) --device $(DEVICE)
 
 require = $(if $($(1)),,$(error $(1) is not set: $(2)))
 # SKIP_PROPOSE=1: the candidates were written elsewhere (e.g. as shards by a SLURM array).
@@ -78,7 +78,7 @@ graspnet10i: $(STAMP) check-graspnet
 	for k in 1 5; do for f in 0 1 2 3; do \
 	  $(SGCLI) score graspnet $(GN) --split 10i --fold $$f --shots $$k --episodes $(SEG_EPISODES) $(PMF) || exit 1; \
 	done; done
-	$(SGCLI) evaluate graspnet $(GN) --split 10i --fold all --shots 1,5 --segmentator sam --scorer pmf
+	$(SGCLI) evaluate graspnet $(GN) --split 10i --fold all --shots 1,5 --segmentator sam --embedder pmf
 
 # Table II: grasping on similar and novel objects, 1 and 5 shots (heads trained on train).
 graspnet-grasp: $(STAMP) check-graspnet
@@ -86,12 +86,12 @@ graspnet-grasp: $(STAMP) check-graspnet
 	  $(PROPOSE) graspnet $(GN) --split $$s $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE) || exit 1; \
 	done
 	$(SGCLI) score graspnet $(GN) --split train --shots 1 --episodes $(EPISODES) $(PMF)
-	$(SGCLI) train-heads graspnet $(GN) --segmentator sam --scorer pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
+	$(SGCLI) train-heads graspnet $(GN) --segmentator sam --embedder pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
 	for k in 1 5; do for s in similar novel; do \
 	  $(SGCLI) score graspnet $(GN) --split $$s --shots $$k --episodes $(EPISODES) $(PMF) || exit 1; \
 	done; done
 	for s in similar novel; do \
-	  $(SGCLI) evaluate graspnet $(GN) --split $$s --shots 1,5 --segmentator sam --scorer pmf --device $(DEVICE) \
+	  $(SGCLI) evaluate graspnet $(GN) --split $$s --shots 1,5 --segmentator sam --embedder pmf --device $(DEVICE) \
 	    --heads $(CACHE)/graspnet-kinect/sam+pmf/heads-$(HEADS_PRESET).pt || exit 1; \
 	done
 
@@ -101,9 +101,9 @@ ocid: $(STAMP) check-ocid
 	  $(PROPOSE) ocid $(OC) --split $$s $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE) || exit 1; \
 	done
 	$(SGCLI) score ocid $(OC) --split object-train --shots 1 --episodes $(EPISODES) $(PMF)
-	$(SGCLI) train-heads ocid $(OC) --split object-train --segmentator sam --scorer pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
+	$(SGCLI) train-heads ocid $(OC) --split object-train --segmentator sam --embedder pmf --preset $(HEADS_PRESET) --epochs $(HEADS_EPOCHS) --device $(DEVICE)
 	$(SGCLI) score ocid $(OC) --split object --shots 1 $(PMF)
-	$(SGCLI) evaluate ocid $(OC) --split object --shots 1 --segmentator sam --scorer pmf --device $(DEVICE) \
+	$(SGCLI) evaluate ocid $(OC) --split object --shots 1 --segmentator sam --embedder pmf --device $(DEVICE) \
 	  --heads $(CACHE)/ocid/sam+pmf/heads-$(HEADS_PRESET)-object-train.pt
 
 paper: graspnet10i graspnet-grasp ocid

@@ -7,7 +7,7 @@ decoding, and reprojection into the camera frame. The command ``sgcli grasp``
 is this class behind a command line.
 
     from sgcli import Pipeline, load_supports
-    pipeline = Pipeline(segmentator="classic", scorer="handcrafted", heads="heads-cpu.pt")
+    pipeline = Pipeline(segmentator="classic", embedder="handcrafted", heads="heads-cpu.pt")
     result = pipeline.grasp(rgb, depth, K, load_supports("supports/mug"))
     if result.found:
         x, y, z = result.position_m
@@ -113,30 +113,30 @@ class Pipeline:
 
     Args:
         segmentator: registry name (``classic``, ``sam``, ...).
-        scorer: embedder registry name (``handcrafted``, ``pmf``, ``dino``).
+        embedder: embedder registry name (``handcrafted``, ``pmf``, ``dino``).
         heads: a heads checkpoint of ``sgcli train-heads``; None grasps the
             chosen mask across its minor axis.
         threshold: multi-instance threshold: no candidate at or above it means
             "target not found" (``found`` False); None always takes the best.
-        segmentator_options, scorer_options: keyword options of the builders
+        segmentator_options, embedder_options: keyword options of the builders
             (e.g. ``{"sam_checkpoint": ..., "model": "vit_h"}``, ``{"checkpoint": ...}``).
     """
 
     def __init__(
         self,
         segmentator: str = "classic",
-        scorer: str = "handcrafted",
+        embedder: str = "handcrafted",
         heads: Path | None = None,
         threshold: float | None = None,
         device: str = "cpu",
         filter_config: FilterConfig = FilterConfig(),
         crop_config: CropConfig = CropConfig(),
         segmentator_options: dict | None = None,
-        scorer_options: dict | None = None,
+        embedder_options: dict | None = None,
         seed: int = 0,
     ) -> None:
         self.segmentator = build_segmentator(segmentator, None, device=device, **(segmentator_options or {}))
-        self.embedder = build_embedder(scorer, device=device, **(scorer_options or {}))
+        self.embedder = build_embedder(embedder, device=device, **(embedder_options or {}))
         self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None
         self.threshold = threshold
         self.filter_config = filter_config

@@ -106,11 +106,11 @@ def test_support_sets(scene, tmp_path):
     dataset, query, folder, supports, present, _ = scene
     c = present[0]
     image, mask = supports[c].split(":")
-    result = invoke("support", "add", "thing", image, "--mask", mask, "--dir", tmp_path)
+    result = invoke("support", "add", "thing", image, "--mask", mask, "--supports-dir", tmp_path)
     assert result.exit_code == 0, result.output
     ys, xs = np.nonzero(cv2.imread(mask, cv2.IMREAD_GRAYSCALE))
     box = f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}"
-    result = invoke("support", "add", "thing", image, "--box", box, "--dir", tmp_path)
+    result = invoke("support", "add", "thing", image, "--box", box, "--supports-dir", tmp_path)
     assert result.exit_code == 0 and "2 picture(s)" in result.output
     loaded = load_supports("thing", tmp_path)
     assert len(loaded) == 2 and loaded[0].mask.sum() == (cv2.imread(mask, 0) > 0).sum()
@@ -148,7 +148,7 @@ def test_bad_input(scene, tmp_path):
           "--support", f"{image}:{empty}"], "support mask is empty"),
         (["grasp", "--rgb", folder / "rgb.png", "--depth", folder / "depth.png", "--intrinsics", folder / "K.json",
           "--support", f"{image}:{small_mask}"], "give the mask of that image"),
-        (["support", "add", "x", image, "--dir", tmp_path], "exactly one of --mask"),
+        (["support", "add", "x", image, "--supports-dir", tmp_path], "exactly one of --mask"),
     ]  # fmt: skip
     for args, needle in cases:
         result = invoke(*args)

@@ -72,7 +72,7 @@ def pipeline(tmp_path_factory):
         0,
         "--heads",
         heads,
-        "--output",
+        "--out",
         out,
     )
     assert result.exit_code == 0, result.output

@@ -13,7 +13,18 @@ import typer
 from typer.core import TyperGroup
 
 from sgcli import __version__
-from sgcli.cli import cache, data, evaluate, grasp, propose, score, show, synth, train_heads
+from sgcli.cli import (
+    cache,
+    data,
+    evaluate,
+    grasp,
+    propose,
+    score,
+    show,
+    support,
+    synth,
+    train_heads,
+)
 from sgcli.cli._console import err_console, state
 from sgcli.errors import SgcliError
 
@@ -71,7 +82,7 @@ app.command("train-heads")(train_heads.train_heads_command)
 app.command("evaluate")(evaluate.evaluate)
 app.command("show")(show.show)
 app.command("grasp")(grasp.grasp)
-app.add_typer(grasp.support_app, name="support")
+app.add_typer(support.app, name="support")
 app.add_typer(cache.app, name="cache")
 
 

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 
 from rich.console import Console
 from rich.progress import (
@@ -69,10 +67,3 @@ def progress_bar(description: str) -> Iterator:
                 bar.update(task, completed=done, total=total, description=f"{description} {note}")
 
         yield update
-
-
-def cache_dir(option: Path | None) -> Path:
-    """``--cache``, else ``SGCLI_CACHE``, else ``./cache``."""
-    if option is not None:
-        return option
-    return Path(os.environ.get("SGCLI_CACHE", "cache"))

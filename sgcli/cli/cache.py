@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from sgcli.cli._console import cache_dir, console
+from sgcli.cli._console import console
+from sgcli.cli.options import DEFAULT_CACHE, CacheOpt, DebugOpt, QuietOpt
 from sgcli.errors import SgcliError
 from sgcli.store.inspect import list_caches, verify_candidates
 
@@ -18,22 +19,22 @@ app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)
 
 @app.command("ls")
 def ls(
-    cache: Annotated[
-        Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)
-    ] = None,
+    cache: CacheOpt = DEFAULT_CACHE,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Every cache file with its configuration, frame and row counts and completeness."""
-    entries = list_caches(cache_dir(cache))
+    entries = list_caches(cache)
     if as_json:
         typer.echo(json.dumps([e.to_json() for e in entries], indent=2))
         return
-    table = Table(title=f"caches in {cache_dir(cache)}")
+    table = Table(title=f"caches in {cache}")
     for column in ("file", "schema", "dataset", "by", "config", "frames", "rows", "complete", "MB"):
         table.add_column(column, justify="right" if column in ("frames", "rows", "MB") else "left")
     for e in entries:
         table.add_row(
-            str(Path(e.path).relative_to(cache_dir(cache))),
+            str(Path(e.path).relative_to(cache)),
             e.schema,
             e.dataset,
             e.producer,
@@ -47,7 +48,11 @@ def ls(
 
 
 @app.command("verify")
-def verify(path: Annotated[Path, typer.Argument(help="A candidates .h5 file.")]) -> None:
+def verify(
+    path: Annotated[Path, typer.Argument(help="A candidates .h5 file.")],
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
+) -> None:
     """Check a candidates file: offsets, mask decoding, areas, boxes, heatmaps."""
     if not path.is_file():
         raise SgcliError(f"{path}: no such file; `sgcli cache ls` lists the caches")

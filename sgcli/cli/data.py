@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
-from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.cli._console import console, progress_bar
+from sgcli.cli.options import (
+    CacheOpt,
+    CameraOpt,
+    DatasetArg,
+    DebugOpt,
+    JsonOpt,
+    QuietOpt,
+    RootOpt,
+    SplitFileOpt,
+)
 from sgcli.datasets.episodes import split_episodes
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.datasets.summary import summarise
@@ -17,20 +26,6 @@ from sgcli.structures.episodes import SUPPORT_MODES
 
 app = typer.Typer(help="Inspect datasets and sampled episodes.", no_args_is_help=True)
 
-DatasetArg = Annotated[str, typer.Argument(help="graspnet or ocid.")]
-RootOpt = Annotated[
-    Path | None,
-    typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False),
-]
-CameraOpt = Annotated[str, typer.Option(help="GraspNet camera: kinect or realsense.")]
-SplitFileOpt = Annotated[
-    Path | None, typer.Option(help="JSON split file replacing the built-in splits it names.")
-]
-CacheOpt = Annotated[
-    Path | None,
-    typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False),
-]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for machines.")]
 
 
 @app.command("info")
@@ -42,13 +37,15 @@ def info(
     split_file: SplitFileOpt = None,
     cache: CacheOpt = None,
     as_json: JsonOpt = False,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Scenes, frames, classes, instances and grasps of every split."""
     reader = open_dataset(
         dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
     )
     with progress_bar("indexing labels") as progress:
-        rows = summarise(reader, None if split is None else [split], cache_dir(cache), progress)
+        rows = summarise(reader, None if split is None else [split], cache, progress)
     if as_json:
         payload = {
             "dataset": dataset,
@@ -81,28 +78,15 @@ def episodes(
     camera: CameraOpt = "kinect",
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
     shots: Annotated[int, typer.Option(help="Supports per episode (k).")] = 1,
-    n: Annotated[
-        int | None,
-        typer.Option(
-            "-n", "--episodes", help="Number of episodes (enumerated splits: a seeded subset)."
-        ),
-    ] = None,
+    n: Annotated[int | None, typer.Option( "-n", "--episodes", help="Number of episodes (enumerated splits: a seeded subset)." ),] = None,
     seed: Annotated[int, typer.Option(help="Sampling seed.")] = 0,
-    support_mode: Annotated[
-        str | None,
-        typer.Option(
-            help=f"Support protocol: {' or '.join(SUPPORT_MODES)} (default: the split's)."
-        ),
-    ] = None,
-    min_area: Annotated[
-        float | None,
-        typer.Option(
-            help="Fraction of the frame a query class and a support must cover (default: the split's)."
-        ),
-    ] = None,
+    support_mode: Annotated[str | None, typer.Option( help=f"Support protocol: {' or '.join(SUPPORT_MODES)} (default: the split's)." ),] = None,
+    min_area: Annotated[float | None, typer.Option( help="Fraction of the frame a query class and a support must cover (default: the split's)." ),] = None,
     split_file: SplitFileOpt = None,
     cache: CacheOpt = None,
     as_json: JsonOpt = False,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Print the seeded episodes of a split: query, class and supports."""
     reader = open_dataset(
@@ -110,7 +94,7 @@ def episodes(
     )
     with progress_bar("indexing labels") as progress:
         sampled = split_episodes(
-            reader, split, fold, shots, n, seed, cache_dir(cache), support_mode, min_area, progress
+            reader, split, fold, shots, n, seed, cache, support_mode, min_area, progress
         )
     if as_json:
         typer.echo(json.dumps([e.to_json() for e in sampled], indent=2))

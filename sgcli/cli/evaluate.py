@@ -7,7 +7,20 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.cli._console import console, progress_bar
+from sgcli.cli.options import (
+    DEFAULT_CACHE,
+    CacheOpt,
+    CameraOpt,
+    DebugOpt,
+    DeviceOpt,
+    EmbedderOpt,
+    QuietOpt,
+    RootOpt,
+    SegmentatorOpt,
+    SplitFileOpt,
+    SupportModeOpt,
+)
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.report import write_report
@@ -29,18 +42,20 @@ def evaluate(
     shots: Annotated[str, typer.Option(help="Shot counts, e.g. 1 or 1,5.")] = "1",
     seed: Annotated[int, typer.Option(help="Seed of the episodes files.")] = 0,
     heads: Annotated[Path | None, typer.Option(help="Heads checkpoint: adds A_sem and A_semGR.")] = None,
-    segmentator: Annotated[str, typer.Option(help="Whose candidates.")] = "classic",
-    scorer: Annotated[str, typer.Option(help="Whose episodes.")] = "handcrafted",
-    support_mode: Annotated[str | None, typer.Option(help="Support mode of the episodes (default: the split's).")] = None,
+    segmentator: SegmentatorOpt = "classic",
+    embedder: EmbedderOpt = "handcrafted",
+    support_mode: SupportModeOpt = None,
     finetune_steps: Annotated[int, typer.Option(help="Evaluate the episodes `score --finetune-steps N` wrote (0: the cached-embedding ones).")] = 0,
     iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons) or raster (GG-CNN's pixel counting).")] = "exact",
-    output: Annotated[Path | None, typer.Option(help="Results folder (default: in the cache).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "--output", help="Results folder (default: results/ beside the episodes in the cache).", show_default=False)] = None,
     report: Annotated[Path | None, typer.Option(help="Also write an HTML report here: metrics, per-class charts, pictures of sampled and worst episodes.")] = None,
-    device: Annotated[str, typer.Option(help="cpu or cuda (heads).")] = "cpu",
-    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
-    camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
-    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
-    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+    device: DeviceOpt = "cpu",
+    root: RootOpt = None,
+    camera: CameraOpt = "kinect",
+    split_file: SplitFileOpt = None,
+    cache: CacheOpt = DEFAULT_CACHE,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """mIoU, FB-IoU, COCO AP / AP50 / AR1, A_sem and A_semGR of scored episodes."""
     if iou_mode not in ("exact", "raster"):
@@ -57,12 +72,12 @@ def evaluate(
         folds = parse_ints(fold, "fold")
     shot_list = parse_ints(shots, "shots")
     request = EvaluateRequest(
-        reader, cache_dir(cache), split, tuple(folds), tuple(shot_list), seed, segmentator, scorer,
-        heads, output, iou_mode, device, support_mode, finetune_steps,
+        reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
+        heads, out, iou_mode, device, support_mode, finetune_steps,
     )  # fmt: skip
     with progress_bar("evaluate") as progress:
         runs, results_json = run_evaluate(request, progress)
-    title = f"{dataset} {split}: {segmentator} + {scorer} (%, seed {seed})"
+    title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"
     table = metrics_table([r.to_json() for r in runs], title).to_rich()
     console.print(table)
     console.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)")

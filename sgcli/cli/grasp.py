@@ -1,24 +1,30 @@
-"""``sgcli grasp`` (one frame for a robot) and ``sgcli support add`` (reusable support sets)."""
+"""``sgcli grasp``: one RGB-D frame for a robot, the grasp on the target the supports show."""
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from sgcli.cli._console import console
+from sgcli.cli.options import (
+    DEFAULT_SUPPORTS,
+    DebugOpt,
+    DeviceOpt,
+    EmbedderOpt,
+    QuietOpt,
+    SegmentatorOpt,
+    SupportsDirOpt,
+)
 from sgcli.datasets.camera import read_depth, read_intrinsics
 from sgcli.datasets.imageio import read_rgb
 from sgcli.errors import SgcliError
+from sgcli.store.atomic import atomic_write_text
 
 #: exit code when the target is not in the scene (multi-instance threshold)
 NOT_FOUND = 3
-
-support_app = typer.Typer(help="Reusable support sets (pictures of a target with masks).", no_args_is_help=True)
-
 
 def grasp(
     rgb: Annotated[Path, typer.Option(help="Scene colour image (png).")],
@@ -27,16 +33,18 @@ def grasp(
     support: Annotated[list[str], typer.Option(help="image.png:mask.png, or a support set name / folder (repeatable).")],
     out: Annotated[Path, typer.Option(help="The grasp as JSON.")] = Path("grasp.json"),
     overlay: Annotated[Path | None, typer.Option(help="Also write a PNG of the decision.")] = None,
-    segmentator: Annotated[str, typer.Option(help="classic or sam.")] = "classic",
-    scorer: Annotated[str, typer.Option(help="handcrafted, pmf or dino.")] = "handcrafted",
+    segmentator: SegmentatorOpt = "classic",
+    embedder: EmbedderOpt = "handcrafted",
     heads: Annotated[Path | None, typer.Option(help="Heads checkpoint (without: the mask's minor axis).")] = None,
     threshold: Annotated[float | None, typer.Option(help="Similarity below which the target is 'not found' (exit 3).")] = None,
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint for --segmentator sam.")] = None,
     sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.")] = "vit_h",
-    checkpoint: Annotated[Path | None, typer.Option(help="PMF / DINO checkpoint for --scorer pmf|dino.")] = None,
-    supports_dir: Annotated[Path | None, typer.Option("--supports-dir", help="Where named support sets live (else SGCLI_SUPPORTS, else ./supports).")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(help="PMF / DINO checkpoint for --embedder pmf|dino.")] = None,
+    supports_dir: SupportsDirOpt = DEFAULT_SUPPORTS,
     depth_factor: Annotated[float, typer.Option(help="Depth png units per metre.")] = 1000.0,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    device: DeviceOpt = "cpu",
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Find the target shown by the supports in one RGB-D frame and return a grasp (exit 0; 3 = not found)."""
     from sgcli.pipeline import Pipeline
@@ -52,18 +60,15 @@ def grasp(
     supports = [s for spec in support for s in load_supports(spec, supports_dir)]
     pipeline = Pipeline(
         segmentator,
-        scorer,
+        embedder,
         heads,
         threshold,
         device,
         segmentator_options={"sam_checkpoint": sam_checkpoint, "model": sam_model},
-        scorer_options={"checkpoint": checkpoint},
+        embedder_options={"checkpoint": checkpoint},
     )
     result = pipeline.grasp(image, depth_m, K, supports)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(result.to_json(), indent=2))
-    os.replace(tmp, out)
+    atomic_write_text(out, json.dumps(result.to_json(), indent=2))
     if overlay is not None:
         from sgcli.datasets.imageio import write_png
         from sgcli.report.drawing import grasp_overlay
@@ -84,25 +89,3 @@ def grasp(
         f"grasp at ({g[0]:.1f}, {g[1]:.1f}) px, {g[2]:+.2f} rad, {g[3]:.1f} px wide ({result.grasp_source}), "
         f"similarity {result.similarity:.3f}{where}; wrote {out}"
     )
-
-
-@support_app.command("add")
-def support_add(
-    name: Annotated[str, typer.Argument(help="Name of the support set, e.g. mug.")],
-    image: Annotated[Path, typer.Argument(help="A picture of the target.")],
-    mask: Annotated[Path | None, typer.Option(help="The target's mask (png, non-zero = target).")] = None,
-    box: Annotated[str | None, typer.Option(help="x,y,w,h box around the target (SAM box prompt with --sam-checkpoint).")] = None,
-    sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint for the box prompt.")] = None,
-    sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.")] = "vit_h",
-    supports_dir: Annotated[Path | None, typer.Option("--dir", help="Support sets folder (else SGCLI_SUPPORTS, else ./supports).")] = None,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
-) -> None:
-    """Add a picture (and its mask) to a reusable support set."""
-    from sgcli.support import add_support, parse_box
-    from sgcli.support import supports_dir as resolve
-
-    folder = add_support(
-        resolve(supports_dir), name, image, mask, parse_box(box) if box else None, sam_checkpoint, sam_model, device
-    )
-    n = len(json.loads((folder / "support.json").read_text())["pictures"])
-    console.print(f"{folder}: {n} picture(s); use it with --support {name}")

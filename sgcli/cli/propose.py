@@ -7,10 +7,22 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.cli._console import console, progress_bar
+from sgcli.cli.options import (
+    DEFAULT_CACHE,
+    CacheOpt,
+    CameraOpt,
+    DebugOpt,
+    DeviceOpt,
+    QuietOpt,
+    RootOpt,
+    SegmentatorOpt,
+    SplitFileOpt,
+    refuse_foreign_options,
+)
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.segment.candidate_filter import PLANE_FILLS, FilterConfig
-from sgcli.segment.registry import SEGMENTATORS, build_segmentator
+from sgcli.segment.registry import build_segmentator
 from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.store.ragged import parse_shard
 
@@ -19,18 +31,19 @@ FILTER = "Candidate filter"
 
 
 def propose(
+    ctx: typer.Context,
     dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
-    segmentator: Annotated[str, typer.Option(help=f"One of: {', '.join(SEGMENTATORS)}.")] = "classic",
-    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
-    camera: Annotated[str, typer.Option(help="GraspNet camera: kinect or realsense.")] = "kinect",
+    segmentator: SegmentatorOpt = "classic",
+    root: RootOpt = None,
+    camera: CameraOpt = "kinect",
     split: Annotated[str | None, typer.Option(help="Only the frames of this split (default: all).")] = None,
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split.")] = None,
-    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    split_file: SplitFileOpt = None,
     limit: Annotated[int | None, typer.Option(help="Only the first N frames.")] = None,
     shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard.")] = None,
-    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+    cache: CacheOpt = DEFAULT_CACHE,
     force: Annotated[bool, typer.Option(help="Replace a cache written with another configuration.")] = False,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    device: DeviceOpt = "cpu",
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint (sam_vit_h_4b8939.pth ...).", rich_help_panel=SAM)] = None,
     sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.", rich_help_panel=SAM)] = "vit_h",
     points_per_side: Annotated[int, typer.Option(help="Point-prompt grid size.", rich_help_panel=SAM)] = 32,
@@ -45,8 +58,16 @@ def propose(
     min_inside: Annotated[float, typer.Option(help="Drop candidates with less of their pixels inside the filled plane.", rich_help_panel=FILTER)] = 0.5,
     plane_fill: Annotated[str, typer.Option(help=f"Fill the plane mask by: {' or '.join(PLANE_FILLS)}.", rich_help_panel=FILTER)] = "convex-hull",
     no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep every proposal (no plane removed).", rich_help_panel=FILTER)] = False,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Propose candidate masks with a zero-shot segmentator, filter them, cache them."""
+    sam_options = ("sam_checkpoint", "sam_model", "points_per_side", "points_per_batch", "pred_iou_thresh",
+                   "stability_score_thresh", "stability_score_offset", "box_nms_thresh")  # fmt: skip
+    refuse_foreign_options(
+        ctx,
+        segmentator, {**dict.fromkeys(sam_options, "sam"), "predictions": "coco-json", "images_json": "coco-json"}
+    )
     shard_kn = parse_shard(shard) if shard is not None else None
     filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter)
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
@@ -66,7 +87,7 @@ def propose(
         images_json=images_json,
     )
     with progress_bar(f"propose {segmentator}") as progress:
-        request = ProposeRequest(reader, backend, filter_config, cache_dir(cache), split, fold, shard_kn, limit, force)
+        request = ProposeRequest(reader, backend, filter_config, cache, split, fold, shard_kn, limit, force)
         summary = run_propose(request, progress)
     per_frame = summary.candidates / summary.frames_new if summary.frames_new else 0.0
     console.print(

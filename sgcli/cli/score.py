@@ -7,13 +7,25 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.cli._console import console, progress_bar
+from sgcli.cli.options import (
+    DEFAULT_CACHE,
+    CacheOpt,
+    CameraOpt,
+    DebugOpt,
+    DeviceOpt,
+    EmbedderOpt,
+    QuietOpt,
+    RootOpt,
+    SegmentatorOpt,
+    SplitFileOpt,
+    refuse_foreign_options,
+)
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import CropConfig
 from sgcli.fewshot.finetune import FinetuneConfig
-from sgcli.fewshot.registry import EMBEDDERS, build_embedder
-from sgcli.segment.registry import SEGMENTATORS
+from sgcli.fewshot.registry import build_embedder
 from sgcli.stages.score import ScoreRequest, run_calibration, run_score
 from sgcli.structures.episodes import SUPPORT_MODES
 
@@ -21,17 +33,18 @@ MODEL = "Scorer options"
 
 
 def score(
+    ctx: typer.Context,
     dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
     split: Annotated[str, typer.Option(help="Split whose episodes are scored.")],
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
     shots: Annotated[int, typer.Option(help="Supports per episode (k).")] = 1,
     episodes: Annotated[int | None, typer.Option("--episodes", "-n", help="Number of episodes (enumerated splits: all by default).")] = None,
     seed: Annotated[int, typer.Option(help="Episode sampling seed.")] = 0,
-    scorer: Annotated[str, typer.Option(help=f"Embedder: {', '.join(EMBEDDERS)}.")] = "handcrafted",
-    segmentator: Annotated[str, typer.Option(help=f"Whose candidates to rank: {', '.join(SEGMENTATORS)}.")] = "classic",
-    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
-    camera: Annotated[str, typer.Option(help="GraspNet camera: kinect or realsense.")] = "kinect",
-    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
+    embedder: EmbedderOpt = "handcrafted",
+    segmentator: SegmentatorOpt = "classic",
+    root: RootOpt = None,
+    camera: CameraOpt = "kinect",
+    split_file: SplitFileOpt = None,
     support_mode: Annotated[str | None, typer.Option(help=f"{' or '.join(SUPPORT_MODES)} (default: the split's protocol).")] = None,
     min_area: Annotated[float | None, typer.Option(help="Fraction of the frame a query class and support must cover.")] = None,
     multi_instance: Annotated[bool, typer.Option(help="Keep every candidate above --threshold; 'absent' when none.")] = False,
@@ -41,27 +54,31 @@ def score(
     arch: Annotated[str | None, typer.Option(help="ViT arch (default: read from the checkpoint).", rich_help_panel=MODEL)] = None,
     input_size: Annotated[int | None, typer.Option(help="Crop size (default: PMF 128, DINO 224).", rich_help_panel=MODEL)] = None,
     batch_size: Annotated[int, typer.Option(help="Crops per forward pass.", rich_help_panel=MODEL)] = 64,
-    device: Annotated[str, typer.Option(help="cpu or cuda.", rich_help_panel=MODEL)] = "cpu",
+    device: DeviceOpt = "cpu",
     crop_margin: Annotated[float, typer.Option(help="Crop margin, fraction of the box's longer side.", rich_help_panel=MODEL)] = 0.1,
-    finetune_steps: Annotated[int, typer.Option(help="PMF-style fine-tuning steps per episode on its supports (0 = off; ViT scorers; no cache).", rich_help_panel=MODEL)] = 0,
+    finetune_steps: Annotated[int, typer.Option(help="PMF-style fine-tuning steps per episode on its supports (0 = off; ViT embedders; no cache).", rich_help_panel=MODEL)] = 0,
     finetune_lr: Annotated[float, typer.Option(help="Fine-tuning learning rate.", rich_help_panel=MODEL)] = 1e-5,
-    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+    cache: CacheOpt = DEFAULT_CACHE,
     force: Annotated[bool, typer.Option(help="Replace embedding caches of another configuration.")] = False,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Embed candidates and supports once (cached), then choose the best candidate per episode."""
     if multi_instance and threshold is None:
         raise ConfigError("--multi-instance needs --threshold T (find one with `sgcli score --calibrate`)")
+    vit = "pmf / dino" if embedder not in ("pmf", "dino") else embedder
+    refuse_foreign_options(ctx, embedder, dict.fromkeys(("checkpoint", "arch", "input_size", "finetune_steps"), vit))
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
-    embedder = build_embedder(
-        scorer, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
+    backend = build_embedder(
+        embedder, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
     )
     request = ScoreRequest(
-        reader, embedder, cache_dir(cache), split, fold, shots, episodes, seed, segmentator,
+        reader, backend, cache, split, fold, shots, episodes, seed, segmentator,
         CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
         force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
     )  # fmt: skip
     if calibrate:
-        with progress_bar(f"embed {scorer}") as progress:
+        with progress_bar(f"embed {embedder}") as progress:
             result = run_calibration(request, progress)
         console.print(
             f"threshold {result.threshold:.4f}: 'target present' precision {result.precision:.3f}, "
@@ -69,7 +86,7 @@ def score(
             f"and {result.negatives} without; use --multi-instance --threshold {result.threshold:.4f}"
         )
         return
-    with progress_bar(f"embed {scorer}") as progress:
+    with progress_bar(f"embed {embedder}") as progress:
         summary = run_score(request, progress)
     console.print(
         f"{summary.episodes_path}: {summary.episodes} episodes ({summary.chosen_rate:.0%} with a candidate); "

@@ -8,7 +8,20 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import cache_dir, console
+from sgcli.cli._console import console
+from sgcli.cli.options import (
+    DEFAULT_CACHE,
+    CacheOpt,
+    CameraOpt,
+    DebugOpt,
+    DeviceOpt,
+    EmbedderOpt,
+    QuietOpt,
+    RootOpt,
+    SegmentatorOpt,
+    SplitFileOpt,
+    SupportModeOpt,
+)
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError, SgcliError
 from sgcli.report import episode_details, episode_row, save_image
@@ -41,51 +54,24 @@ def show(
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
     shots: Annotated[int, typer.Option(help="Shots of the episodes file.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the episodes file.")] = 0,
-    episode: Annotated[
-        int, typer.Option(help="Index of the episode in the file (0-based, as in the report).")
-    ] = 0,
+    episode: Annotated[int, typer.Option(help="Index of the episode in the file (0-based, as in the report).")] = 0,
     out: Annotated[Path, typer.Option(help="Picture to write (.png or .jpg).")] = Path(
         "episode.png"
     ),
-    heads: Annotated[
-        Path | None,
-        typer.Option(
-            help="Heads checkpoint: predict the grasp (else the grasp `evaluate` stored, if any)."
-        ),
-    ] = None,
-    results: Annotated[
-        Path | None,
-        typer.Option(
-            help="Results folder of `sgcli evaluate` to take the grasp from (default: in the cache).",
-            show_default=False,
-        ),
-    ] = None,
-    segmentator: Annotated[str, typer.Option(help="Whose candidates.")] = "classic",
-    scorer: Annotated[str, typer.Option(help="Whose episodes.")] = "handcrafted",
-    support_mode: Annotated[
-        str | None, typer.Option(help="Support mode of the episodes (default: the split's).")
-    ] = None,
-    finetune_steps: Annotated[
-        int, typer.Option(help="Show the episodes `score --finetune-steps N` wrote.")
-    ] = 0,
-    scale: Annotated[
-        float | None,
-        typer.Option(
-            help="Frame-to-picture scale (default: small frames enlarged to 640 px).",
-            show_default=False,
-        ),
-    ] = None,
-    root: Annotated[
-        Path | None,
-        typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False),
-    ] = None,
-    camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
-    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
-    cache: Annotated[
-        Path | None,
-        typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False),
-    ] = None,
-    device: Annotated[str, typer.Option(help="cpu or cuda (heads).")] = "cpu",
+    heads: Annotated[Path | None, typer.Option( help="Heads checkpoint: predict the grasp (else the grasp `evaluate` stored, if any)." ),] = None,
+    results: Annotated[Path | None, typer.Option( help="Results folder of `sgcli evaluate` to take the grasp from (default: in the cache).", show_default=False, ),] = None,
+    segmentator: SegmentatorOpt = "classic",
+    embedder: EmbedderOpt = "handcrafted",
+    support_mode: SupportModeOpt = None,
+    finetune_steps: Annotated[int, typer.Option(help="Show the episodes `score --finetune-steps N` wrote.")] = 0,
+    scale: Annotated[float | None, typer.Option( help="Frame-to-picture scale (default: small frames enlarged to 640 px).", show_default=False, ),] = None,
+    root: RootOpt = None,
+    camera: CameraOpt = "kinect",
+    split_file: SplitFileOpt = None,
+    cache: CacheOpt = DEFAULT_CACHE,
+    device: DeviceOpt = "cpu",
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Draw one episode: the query's candidates and the chosen one, its heatmap, the supports and the grasps."""
     if scale is not None and not 0 < scale <= 8:
@@ -93,7 +79,7 @@ def show(
     reader = open_dataset(
         dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
     )
-    paths = CacheLayout.of(cache_dir(cache), reader).run(segmentator, scorer)
+    paths = CacheLayout.of(cache, reader).run(segmentator, embedder)
     mode = support_mode or reader.episode_protocol(split).support_mode
     key = EpisodesKey(split, fold, shots, seed, mode, finetune_steps)
     episodes_file = paths.episodes(key)

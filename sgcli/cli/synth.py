@@ -8,18 +8,19 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import console, progress_bar
+from sgcli.cli.options import DebugOpt, QuietOpt
 from sgcli.datasets.synth import SynthConfig, generate_synthetic, parse_size
 
 
 def synth(
     root: Annotated[Path, typer.Argument(help="Folder to write the dataset into (created).")],
     scenes: Annotated[int, typer.Option(help="Number of scenes.")] = 4,
-    frames: Annotated[
-        int, typer.Option(help="Frames per scene (the same objects re-arranged).")
-    ] = 4,
+    frames: Annotated[int, typer.Option(help="Frames per scene (the same objects re-arranged).")] = 4,
     classes: Annotated[int, typer.Option(help="Number of object classes (at least 6).")] = 8,
     size: Annotated[str, typer.Option(help="Image size WxH in pixels.")] = "320x240",
     seed: Annotated[int, typer.Option(help="Seed: the same seed writes the same dataset.")] = 0,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Write procedural RGB-D tabletop scenes in the GraspNet-1B layout, with a split file."""
     width, height = parse_size(size)

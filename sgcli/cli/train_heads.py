@@ -7,7 +7,19 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import cache_dir, console, progress_bar
+from sgcli.cli._console import console, progress_bar
+from sgcli.cli.options import (
+    DEFAULT_CACHE,
+    CacheOpt,
+    CameraOpt,
+    DebugOpt,
+    DeviceOpt,
+    EmbedderOpt,
+    QuietOpt,
+    RootOpt,
+    SegmentatorOpt,
+    SplitFileOpt,
+)
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.grasp.heads import HEADS, PRESETS
 from sgcli.grasp.train import HEATMAP_SOURCES
@@ -23,23 +35,25 @@ def train_heads_command(
     heatmap: Annotated[str, typer.Option(help=f"H_q source: {' or '.join(HEATMAP_SOURCES)} (gt: the ground-truth mask).")] = "candidate",
     shots: Annotated[int, typer.Option(help="Shots of the episodes file to train on.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the episodes file, and of training.")] = 0,
-    segmentator: Annotated[str, typer.Option(help="Whose candidates (heatmaps).")] = "classic",
-    scorer: Annotated[str, typer.Option(help="Whose choices (episodes file).")] = "handcrafted",
+    segmentator: SegmentatorOpt = "classic",
+    embedder: EmbedderOpt = "handcrafted",
     out: Annotated[Path | None, typer.Option(help="Checkpoint path (default: in the cache).")] = None,
     batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
-    root: Annotated[Path | None, typer.Option(help="Dataset root (else GRASPNET_ROOT / OCID_ROOT).", show_default=False)] = None,
-    camera: Annotated[str, typer.Option(help="GraspNet camera.")] = "kinect",
-    split_file: Annotated[Path | None, typer.Option(help="JSON split file.")] = None,
-    cache: Annotated[Path | None, typer.Option(help="Cache folder (else SGCLI_CACHE, else ./cache).", show_default=False)] = None,
+    device: DeviceOpt = "cpu",
+    root: RootOpt = None,
+    camera: CameraOpt = "kinect",
+    split_file: SplitFileOpt = None,
+    cache: CacheOpt = DEFAULT_CACHE,
+    quiet: QuietOpt = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Train the three UNet heads on depth + the chosen candidate's heatmap (never runs a segmentator)."""
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
     chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
     request = TrainHeadsRequest(
-        reader, cache_dir(cache), split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
-        scorer, out, batch_size, lr, device,
+        reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
+        embedder, out, batch_size, lr, device,
     )  # fmt: skip
     with progress_bar("train") as bar:
         # One bar over every head and epoch (a resumed run starts part-way along it).

@@ -68,7 +68,7 @@ def finetuned(
         negative_crops: (m, S, S, 3) uint8 masked crops of other objects (m >= 1).
     """
     if not embedder.finetunable:
-        raise ConfigError(f"--finetune-steps needs a ViT scorer (pmf or dino), not {embedder.name}")
+        raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {embedder.name}")
     if len(negative_crops) == 0:
         raise ConfigError("fine-tuning needs negatives: the support images show no other labelled object")
     tuned = copy.copy(embedder)

@@ -1,6 +1,6 @@
 """The handcrafted embedder: colour, shape and texture of a masked crop, no weights.
 
-The embedded default scorer, runnable without any download. A crop's feature
+The embedded default embedder, runnable without any download. A crop's feature
 is the concatenation of seven blocks, each L2-normalised and scaled by the
 square root of its weight, so that the cosine of two features is the
 weight-averaged cosine of their blocks:

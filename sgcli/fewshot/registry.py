@@ -4,7 +4,7 @@ A builder takes keyword options only (every option it reads is in its
 signature; ``sgcli._registry`` states the rules) and imports its backend
 lazily, so that ``sgcli --help`` does not import torch. Every builder takes
 ``device``; the CPU-only ones ignore it. :func:`build_embedder` is the
-registry's front door: the CLI passes all of its scorer options, each backend
+registry's front door: the CLI passes all of its embedder options, each backend
 gets its own, and a name no backend takes is a :class:`~sgcli.errors.ConfigError`.
 """
 
@@ -24,7 +24,7 @@ def _vit_config(checkpoint: Path | None, scorer: str, **settings):
 
     if checkpoint is None:
         raise ConfigError(
-            f"--scorer {scorer} needs --checkpoint PATH (see docs/score.md for where to get it)"
+            f"--embedder {scorer} needs --checkpoint PATH (see docs/score.md for where to get it)"
         )
     return VitConfig(
         checkpoint=Path(checkpoint), **{k: v for k, v in settings.items() if v is not None}
@@ -98,8 +98,8 @@ def build_embedder(name: str, **options) -> Embedder:
     """The embedder registered as ``name``, built with the options it takes.
 
     Options another backend takes are dropped (the CLI passes all of its
-    scorer options); a name that no backend takes is a ConfigError.
+    embedder options); a name that no backend takes is a ConfigError.
     """
     if name not in EMBEDDERS:
-        raise ConfigError(f"unknown scorer {name!r}; choose one of {', '.join(EMBEDDERS)}")
+        raise ConfigError(f"unknown embedder {name!r}; choose one of {', '.join(EMBEDDERS)}")
     return EMBEDDERS[name](**select_options("embedder", name, EMBEDDERS, options))

@@ -180,7 +180,7 @@ def load_pmf_checkpoint(path: Path) -> tuple[dict[str, torch.Tensor], dict]:
     if not _has_backbone(model):
         raise SgcliError(
             f"{path}: not a PMF checkpoint (no 'model' with backbone.* keys); "
-            "for a DINO backbone use --scorer dino"
+            "for a DINO backbone use --embedder dino"
         )
     state = {k: v for k, v in model.items() if isinstance(v, torch.Tensor)}
     # A DistributedDataParallel-wrapped ProtoNet would carry "module." first.
@@ -210,7 +210,7 @@ def load_dino_checkpoint(path: Path) -> dict[str, torch.Tensor]:
     if _has_backbone(raw.get("model")):
         raise SgcliError(
             f"{path}: a PMF checkpoint (a 'model' with backbone.* keys), not a DINO backbone; "
-            "use --scorer pmf"
+            "use --embedder pmf"
         )
     if isinstance(raw.get("teacher"), dict) or isinstance(raw.get("student"), dict):
         state = raw.get("teacher") if isinstance(raw.get("teacher"), dict) else raw["student"]

@@ -411,8 +411,59 @@ def episode_figure(
         interp = cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA
     big = cv2.resize(query, (pw, ph), interpolation=interp)
     thick = max(1, round(max(pw, ph) / 480))
+    labels = (
+        list(candidate_labels)
+        if candidate_labels is not None
+        else [f"#{i}" for i in range(len(masks))]
+    )
+    left = _segmentation_panel(big, masks, chosen, gt_mask, pred_grasp, labels, s, thick)
+    right, n_gt = _grasp_panel(heatmap, query, (pw, ph), gt_grasps, pred_grasp, s, thick, seed)
 
-    # left: segmentation
+    width = 3 * PAD + 2 * pw
+    k = len(supports)
+    tile = int(min(TILE, (width - PAD * (k + 1)) // max(k, 1))) if k else 0
+    support_h = (LABEL_H + tile + LABEL_H + PAD) if k else 0
+    wrapped = [part for line in lines for part in wrap_text(line, width - 2 * PAD, 0.48)]
+    text_h = 22 * len(wrapped) + (PAD if wrapped else 0)
+    height = PAD + TITLE_H + LABEL_H + ph + PAD + support_h + text_h + PAD
+
+    fig = np.full((height, width, 3), BACKGROUND, np.uint8)
+    put_text(fig, _fit(title, width - 2 * PAD, 0.62, 2), (PAD, PAD + 21), 0.62, TEXT, 2)
+    top = PAD + TITLE_H
+    n_cand = f"{len(masks)} candidate{'s' if len(masks) != 1 else ''}"
+    put_text(
+        fig,
+        _fit(f"query: {n_cand}, chosen filled, ground truth dashed", pw, 0.45),
+        (PAD, top + 14),
+        0.45,
+        MUTED,
+    )
+    caption = f"heatmap H_q of the chosen; grasps: predicted, ground truth ({n_gt} shown)"
+    put_text(fig, _fit(caption, pw, 0.45), (2 * PAD + pw, top + 14), 0.45, MUTED)
+    top += LABEL_H
+    fig[top : top + ph, PAD : PAD + pw] = left
+    fig[top : top + ph, 2 * PAD + pw : 2 * PAD + 2 * pw] = right
+    top += ph + PAD
+    if k:
+        captions = (
+            list(support_labels)
+            if support_labels is not None
+            else [f"support {i + 1}" for i in range(k)]
+        )
+        _support_row(fig, top, supports, captions, tile)
+        top += LABEL_H + tile + LABEL_H + PAD
+    for i, line in enumerate(wrapped):
+        put_text(fig, line, (PAD, top + 16 + 22 * i), 0.48, TEXT)
+    return fig
+
+
+def _segmentation_panel(
+    big: np.ndarray, masks: list[np.ndarray], chosen: int, gt_mask, pred_grasp, labels: list[str],
+    s: float, thick: int,
+) -> np.ndarray:  # fmt: skip
+    """The left panel: every candidate outlined and numbered, the chosen filled, the ground truth
+    dashed, the predicted grasp."""
+    ph, pw = big.shape[:2]
     left = big.copy()
     colours = palette(len(masks))
     scaled = [_resize_mask(m, (pw, ph)) for m in masks]
@@ -426,13 +477,18 @@ def episode_figure(
         _dashed_outline(left, _resize_mask(np.asarray(gt_mask, bool), (pw, ph)), WHITE, thick + 1)
     if pred_grasp is not None:  # under the labels: the right panel shows it unobstructed
         _grasp_lines(left, _scale_rects(pred_grasp, s)[0], GREEN, 2 * thick + 1, BLACK)
-    labels = (
-        list(candidate_labels)
-        if candidate_labels is not None
-        else [f"#{i}" for i in range(len(masks))]
-    )
+    _place_labels(left, masks, chosen, labels, colours, s)
+    return left
+
+
+def _place_labels(
+    left: np.ndarray, masks: list[np.ndarray], chosen: int, labels: list[str], colours, s: float
+) -> None:
+    """Each candidate's label above its mask (below when there is no room), moved past the
+    labels already placed; the chosen's first."""
+    ph, pw = left.shape[:2]
     placed: list[tuple[float, float, float]] = []  # centre x, baseline y, width of each label
-    order = sorted(range(len(masks)), key=lambda i: (i != chosen, i))  # the chosen's label first
+    order = sorted(range(len(masks)), key=lambda i: (i != chosen, i))
     for i in order:
         anchor = _label_anchor(masks[i]) if i < len(labels) and labels[i] else None
         if anchor is None:
@@ -454,8 +510,13 @@ def episode_figure(
         placed.append((x + tw / 2, y, tw))
         _tag(left, labels[i], x, y, MAGENTA if i == chosen else colours[i])
 
-    # right: heatmap and grasps
-    right = _heat_panel(heatmap, query, (pw, ph))
+
+def _grasp_panel(
+    heatmap, query: np.ndarray, size: tuple[int, int], gt_grasps, pred_grasp, s: float, thick: int, seed: int
+) -> tuple[np.ndarray, int]:
+    """The right panel: the heatmap over the grey query, a seeded sample of the ground-truth
+    grasps and the predicted grasp; and how many ground-truth grasps it shows."""
+    right = _heat_panel(heatmap, query, size)
     gt = np.zeros((0, 5)) if gt_grasps is None else np.asarray(gt_grasps, np.float64).reshape(-1, 5)
     if len(gt) > MAX_GT_GRASPS:
         gt = gt[np.sort(np.random.default_rng(seed).choice(len(gt), MAX_GT_GRASPS, replace=False))]
@@ -463,57 +524,19 @@ def episode_figure(
         _grasp_lines(right, rect, YELLOW, thick, None)
     if pred_grasp is not None:
         _grasp_lines(right, _scale_rects(pred_grasp, s)[0], GREEN, 2 * thick + 1, BLACK)
+    return right, len(gt)
 
-    width = 3 * PAD + 2 * pw
-    # supports row
+
+def _support_row(fig: np.ndarray, top: int, supports, captions: list[str], tile: int) -> None:
+    """The support tiles (masked crops) with their captions, drawn into ``fig`` from row ``top``."""
     k = len(supports)
-    tile = int(min(TILE, (width - PAD * (k + 1)) // max(k, 1))) if k else 0
-    captions = (
-        list(support_labels)
-        if support_labels is not None
-        else [f"support {i + 1}" for i in range(k)]
-    )
-    support_h = (LABEL_H + tile + LABEL_H + PAD) if k else 0
-    # text
-    wrapped = [part for line in lines for part in wrap_text(line, width - 2 * PAD, 0.48)]
-    text_h = 22 * len(wrapped) + (PAD if wrapped else 0)
-    height = PAD + TITLE_H + LABEL_H + ph + PAD + support_h + text_h + PAD
-
-    fig = np.full((height, width, 3), BACKGROUND, np.uint8)
-    put_text(fig, _fit(title, width - 2 * PAD, 0.62, 2), (PAD, PAD + 21), 0.62, TEXT, 2)
-    top = PAD + TITLE_H
-    n_cand = f"{len(masks)} candidate{'s' if len(masks) != 1 else ''}"
-    put_text(
-        fig,
-        _fit(f"query: {n_cand}, chosen filled, ground truth dashed", pw, 0.45),
-        (PAD, top + 14),
-        0.45,
-        MUTED,
-    )
-    caption = f"heatmap H_q of the chosen; grasps: predicted, ground truth ({len(gt)} shown)"
-    put_text(fig, _fit(caption, pw, 0.45), (2 * PAD + pw, top + 14), 0.45, MUTED)
+    put_text(fig, f"{k} support{'s' if k != 1 else ''} (masked crops)", (PAD, top + 14), 0.45, MUTED)
     top += LABEL_H
-    fig[top : top + ph, PAD : PAD + pw] = left
-    fig[top : top + ph, 2 * PAD + pw : 2 * PAD + 2 * pw] = right
-    top += ph + PAD
-    if k:
-        put_text(
-            fig, f"{k} support{'s' if k != 1 else ''} (masked crops)", (PAD, top + 14), 0.45, MUTED
-        )
-        top += LABEL_H
-        for i, (srgb, smask) in enumerate(supports):
-            x = PAD + i * (tile + PAD)
-            fig[top : top + tile, x : x + tile] = _support_tile(
-                np.asarray(srgb, np.uint8), smask, tile
-            )
-            caption = captions[i] if i < len(captions) else ""
-            put_text(
-                fig, _fit(caption, tile, 0.38, keep_end=True), (x, top + tile + 15), 0.38, MUTED
-            )
-        top += tile + LABEL_H + PAD
-    for i, line in enumerate(wrapped):
-        put_text(fig, line, (PAD, top + 16 + 22 * i), 0.48, TEXT)
-    return fig
+    for i, (srgb, smask) in enumerate(supports):
+        x = PAD + i * (tile + PAD)
+        fig[top : top + tile, x : x + tile] = _support_tile(np.asarray(srgb, np.uint8), smask, tile)
+        caption = captions[i] if i < len(captions) else ""
+        put_text(fig, _fit(caption, tile, 0.38, keep_end=True), (x, top + tile + 15), 0.38, MUTED)
 
 
 # ---- charts ------------------------------------------------------------------------------------

@@ -131,7 +131,7 @@ def _show_command(
     ]
     for option, value, default in (
         ("--segmentator", config.get("segmentator"), "classic"),
-        ("--scorer", config.get("scorer"), "handcrafted"),
+        ("--embedder", config.get("embedder"), "handcrafted"),
         ("--support-mode", config.get("support_mode"), default_mode),
         ("--camera", config.get("camera"), "kinect"),
     ):
@@ -333,7 +333,7 @@ def write_report(
     Args:
         results_json: the results JSON of ``sgcli evaluate``; its runs' per-episode
             files are found where it says, else beside it.
-        paths: the run's cache layout (``CacheLayout.of(cache, dataset).run(segmentator, scorer)``).
+        paths: the run's cache layout (``CacheLayout.of(cache, dataset).run(segmentator, embedder)``).
         samples: episodes drawn at random (seeded) per run.
         failures: the worst failed episodes per run (mask IoU < 0.5, or a grasp missed).
         heads: a checkpoint to predict grasps again; None (the default) draws the grasps of the
@@ -359,7 +359,7 @@ def write_report(
         f"<title>sgcli report: {_esc(config.get('dataset'))} {_esc(config.get('split'))}</title>",
         f"<style>{_CSS}</style></head><body>",
         f"<h1>{_esc(config.get('dataset'))} {_esc(config.get('split'))}: "
-        f"{_esc(config.get('segmentator'))} + {_esc(config.get('scorer'))}</h1>",
+        f"{_esc(config.get('segmentator'))} + {_esc(config.get('embedder'))}</h1>",
         f"<p>From <code>{_esc(results_json)}</code>. Metrics in %. Episode pictures: see "
         "<code>docs/visualize.md</code> for what each panel shows.</p>",
         *config_section(config),

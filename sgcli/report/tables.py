@@ -183,7 +183,7 @@ def split_table(runs: Sequence[Mapping]) -> Table:
 
 def markdown_report(dataset: str, split: str, runs: Sequence[Mapping], config: Mapping) -> str:
     """``results-*.md``: the table shaped like the paper's (Table I for 10i, else II / III)."""
-    lines = [f"# {dataset} {split}: {config['segmentator']} + {config['scorer']}", ""]
+    lines = [f"# {dataset} {split}: {config['segmentator']} + {config['embedder']}", ""]
     if split == "10i":
         table = fold_table(runs)
         lines += [table.title, "", table.to_markdown()]

@@ -246,7 +246,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "shots": list(request.shots),
         "seed": request.seed,
         "segmentator": request.segmentator,
-        "scorer": request.embedder,
+        "embedder": request.embedder,
         "support_mode": request.mode,
         "finetune_steps": request.finetune_steps,
         "iou_mode": request.iou_mode,

@@ -233,7 +233,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
     """Embed the split (cached) and write the episodes file with the classifier's choices."""
     dataset, embedder, finetune = request.dataset, request.embedder, request.finetune
     if finetune.steps > 0 and not embedder.finetunable:
-        raise ConfigError(f"--finetune-steps needs a ViT scorer (pmf or dino), not {embedder.name}")
+        raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {embedder.name}")
     key = request.key  # validates the names before any work
     paths = request.run
     with open_candidates(paths.candidates) as candidates:

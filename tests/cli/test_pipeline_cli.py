@@ -39,7 +39,7 @@ def test_demo_pipeline(tmp_path):
     assert heads.is_file()
     out = tmp_path / "results"
     report = tmp_path / "report"
-    args = ["--split", "10i", "--fold", 0, "--shots", "1,5", "--heads", heads, "--output", out, "--report", report]
+    args = ["--split", "10i", "--fold", 0, "--shots", "1,5", "--heads", heads, "--out", out, "--report", report]
     result = invoke("evaluate", "graspnet", *common, *args)
     assert result.exit_code == 0, result.output
     page = (report / "index.html").read_text()
@@ -69,7 +69,7 @@ def test_demo_pipeline(tmp_path):
     # Multi-instance: "target present" precision and recall at a threshold.
     args = ["score", "graspnet", *common, "--split", "seen", "-n", 12, "--multi-instance", "--threshold", 0.9]
     assert invoke(*args).exit_code == 0
-    result = invoke("evaluate", "graspnet", *common, "--split", "seen", "--output", out)
+    result = invoke("evaluate", "graspnet", *common, "--split", "seen", "--out", out)
     assert result.exit_code == 0 and "present P" in result.output, result.output
     (run,) = json.loads((out / "results-seen-s0.json").read_text())["runs"]
     assert run["extra"]["negative_episodes"] > 0

@@ -68,9 +68,9 @@ def test_score_bad_input(synth_root, tmp_path):
     base = ["score", "graspnet", "--root", synth_root, "--cache", tmp_path, "--split", "seen", "-n", 5]
     result = invoke(*base)
     assert result.exit_code == 2 and "sgcli propose" in result.output
-    result = invoke(*base, "--scorer", "pmf")
+    result = invoke(*base, "--embedder", "pmf")
     assert result.exit_code == 2 and "--checkpoint" in result.output
     bad = tmp_path / "resnet.pth"
     bad.write_bytes(b"\x00garbage")
-    result = invoke(*base, "--scorer", "dino", "--checkpoint", bad)
+    result = invoke(*base, "--embedder", "dino", "--checkpoint", bad)
     assert result.exit_code == 2 and "resnet.pth" in result.output

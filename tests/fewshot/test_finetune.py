@@ -16,8 +16,8 @@ from sgcli.fewshot.handcrafted import HandcraftedEmbedder
 from sgcli.fewshot.vit import PmfEmbedder, VitConfig, build_vit
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
-from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
+from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.stages.score import ScoreRequest, run_score
 from sgcli.store.episodes import read_episodes
 
@@ -63,5 +63,5 @@ def test_score_with_finetuning(synth_root, embedder, tmp_path):
         evaluated[steps] = (run.episodes_file, results_json)
     assert evaluated[0][0] != evaluated[2][0] and evaluated[0][1] != evaluated[2][1]
     assert evaluated[2][0].endswith("-ft2.jsonl")
-    with pytest.raises(ConfigError, match="ViT scorer"):
+    with pytest.raises(ConfigError, match="ViT embedder"):
         run_score(ScoreRequest(dataset, HandcraftedEmbedder(), finetune=FinetuneConfig(steps=1), **kwargs))

@@ -216,7 +216,7 @@ def test_pmf_checkpoint_of_a_wrapped_model(files, reference_state):
     state, extras = load_pmf_checkpoint(files["pmf_ddp"])  # keys: module.backbone.*
     assert set(state) == set(reference_state) and extras["scale_cls"] == pytest.approx(12.5)
     assert extras["args"] == {}
-    with pytest.raises(SgcliError, match="--scorer pmf"):
+    with pytest.raises(SgcliError, match="--embedder pmf"):
         load_dino_checkpoint(files["pmf_ddp"])
 
 
@@ -327,14 +327,14 @@ def test_not_a_vit(files, cls, name):
 
 
 def test_pmf_file_given_to_dino(files):
-    with pytest.raises(SgcliError, match="--scorer pmf") as err:
+    with pytest.raises(SgcliError, match="--embedder pmf") as err:
         DinoEmbedder(VitConfig(files["pmf"]))
     assert str(files["pmf"]) in str(err.value)
 
 
 @pytest.mark.parametrize("name", ["dino_plain", "dino_full", "resnet"])
 def test_non_pmf_file_given_to_pmf(files, name):
-    with pytest.raises(SgcliError, match="not a PMF checkpoint.*--scorer dino") as err:
+    with pytest.raises(SgcliError, match="not a PMF checkpoint.*--embedder dino") as err:
         PmfEmbedder(VitConfig(files[name]))
     assert str(files[name]) in str(err.value)
 
