@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 from rich.console import Console
 from rich.progress import (
@@ -67,3 +68,12 @@ def progress_bar(description: str) -> Iterator:
                 bar.update(task, completed=done, total=total, description=f"{description} {note}")
 
         yield update
+
+
+def warn_collapsed(heads_path: Path) -> None:
+    """One warning line on stderr when a heads checkpoint marks a collapsed head."""
+    from sgcli.grasp.checkpoint import HeadsCheckpoint
+
+    message = HeadsCheckpoint.load(heads_path).warning()
+    if message:
+        err_console.print(f"warning: {heads_path}: {message}", highlight=False, soft_wrap=True)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import console, progress_bar
+from sgcli.cli._console import console, progress_bar, warn_collapsed
 from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
@@ -75,6 +75,8 @@ def evaluate(
         reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
         heads, out, iou_mode, device, support_mode, finetune_steps,
     )  # fmt: skip
+    if heads is not None:
+        warn_collapsed(heads)
     with progress_bar("evaluate") as progress:
         runs, results_json = run_evaluate(request, progress)
     title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"

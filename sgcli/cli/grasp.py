@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import console
+from sgcli.cli._console import console, warn_collapsed
 from sgcli.cli.options import (
     DEFAULT_SUPPORTS,
     DebugOpt,
@@ -58,6 +58,8 @@ def grasp(
             f"{depth}: depth of size {depth_m.shape[::-1]} but {rgb} is {image.shape[1::-1]}; pass the registered depth"
         )
     supports = [s for spec in support for s in load_supports(spec, supports_dir)]
+    if heads is not None:
+        warn_collapsed(heads)
     pipeline = Pipeline(
         segmentator,
         embedder,

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import console, progress_bar
+from sgcli.cli._console import console, err_console, progress_bar
 from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
@@ -22,7 +22,7 @@ from sgcli.cli.options import (
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.grasp.heads import HEADS, PRESETS
-from sgcli.grasp.train import HEATMAP_SOURCES
+from sgcli.grasp.train import HEATMAP_SOURCES, LOSS_REGIONS
 from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
 
 
@@ -40,6 +40,8 @@ def train_heads_command(
     out: Annotated[Path | None, typer.Option(help="Checkpoint path (default: in the cache).")] = None,
     batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
+    loss_region: Annotated[str, typer.Option(help=f"Where the angle and width losses count: {' or '.join(LOSS_REGIONS)} (all: FSG-Net's, every pixel with class weights).")] = "graspable",
+    validation_fraction: Annotated[float, typer.Option(help="Share of the split's frames held out for the per-epoch figures and the best epoch.")] = 0.1,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
@@ -53,7 +55,7 @@ def train_heads_command(
     chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
     request = TrainHeadsRequest(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
-        embedder, out, batch_size, lr, device,
+        embedder, out, batch_size, lr, device, loss_region, validation_fraction,
     )  # fmt: skip
     with progress_bar("train") as bar:
         # One bar over every head and epoch (a resumed run starts part-way along it).
@@ -63,10 +65,18 @@ def train_heads_command(
             done = (head_index[head] * epochs + epoch) * steps + step
             bar(done, len(chosen) * epochs * steps, f"{head} epoch {epoch + 1}/{epochs} loss {loss:.4f}")
 
-        summary = run_train_heads(request, progress)
+        def epoch_report(head, epoch, figures, collapse):
+            shown = ", ".join(f"{k} {v:.3f}" for k, v in figures.items())
+            note = f" [collapsed: {collapse}]" if collapse else ""
+            console.print(f"{head:8s} epoch {epoch + 1}/{epochs}: held out {shown}{note}", highlight=False)
+
+        summary = run_train_heads(request, progress, epoch_report)
     checkpoint = summary.checkpoint
     for head in chosen:
         losses = checkpoint.losses.get(head, [])
         trend = f"{losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch run"
-        console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}")
+        best = checkpoint.best_epoch.get(head)
+        console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, kept epoch {best}")
     console.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}")
+    if checkpoint.warning():
+        err_console.print(f"warning: {checkpoint.warning()}", highlight=False, soft_wrap=True)

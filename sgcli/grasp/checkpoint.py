@@ -35,6 +35,13 @@ class HeadsCheckpoint:
     optimizer: dict[str, dict] = field(default_factory=dict)
     epochs: dict[str, int] = field(default_factory=dict)
     losses: dict[str, list[float]] = field(default_factory=dict)  # mean loss per epoch
+    #: per head, the held-out figures of every epoch (``sgcli.grasp.validation``)
+    validation: dict[str, list[dict]] = field(default_factory=dict)
+    best_epoch: dict[str, int] = field(default_factory=dict)  # 1-based; ``state`` holds it
+    last_state: dict[str, dict] = field(default_factory=dict)  # the last epoch's weights (resume)
+    #: head -> why its output does not vary over the frame (a collapsed head), if it does not
+    collapsed: dict[str, str] = field(default_factory=dict)
+    loss_region: str = "all"  # where the angle and width losses count (``sgcli.grasp.train``)
 
     def n_classes(self, head: str) -> int:
         return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
@@ -61,6 +68,11 @@ class HeadsCheckpoint:
                 "optimizer": self.optimizer,
                 "epochs": self.epochs,
                 "losses": self.losses,
+                "validation": self.validation,
+                "best_epoch": self.best_epoch,
+                "last_state": self.last_state,
+                "collapsed": self.collapsed,
+                "loss_region": self.loss_region,
             },
             tmp,
         )
@@ -87,4 +99,16 @@ class HeadsCheckpoint:
             data.get("optimizer", {}),
             data.get("epochs", {}),
             data.get("losses", {}),
+            data.get("validation", {}),
+            data.get("best_epoch", {}),
+            data.get("last_state", {}),
+            data.get("collapsed", {}),
+            data.get("loss_region", "all"),
         )
+
+    def warning(self) -> str | None:
+        """One line when a head collapsed (its output does not depend on the input), else None."""
+        if not self.collapsed:
+            return None
+        heads = "; ".join(f"{h}: {why}" for h, why in sorted(self.collapsed.items()))
+        return f"heads checkpoint with collapsed head(s) ({heads}): its grasps ignore the scene; retrain it"

@@ -31,6 +31,7 @@ from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS, get_preset
 from sgcli.grasp.targets import WorkGrid, grasp_targets, grasp_widths, head_inputs
+from sgcli.grasp.validation import head_figures, score_of
 from sgcli.store.candidates import CandidateStore
 from sgcli.structures.frame import FrameSource
 from sgcli.structures.proposals import soft_heatmap
@@ -39,6 +40,22 @@ from sgcli.structures.rectangles import wrap_angle
 HEATMAP_SOURCES = ("candidate", "gt")
 #: progress(head, epoch, step, steps_per_epoch, loss)
 TrainProgress = Callable[[str, int, int, int, float], None]
+#: epoch_report(head, epoch, held-out figures, collapse reason or None), after every epoch
+EpochReport = Callable[[str, int, dict, "str | None"], None]
+#: where the angle and width losses count; see :func:`train_heads`
+LOSS_REGIONS = ("graspable", "all")
+
+
+def split_held_out(samples: list[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
+    """(training, held-out) samples: a seeded ``fraction`` of the frames (at least one when there
+    are two or more), so that no held-out frame is trained on."""
+    keys = sorted({s.key for s in samples})
+    if not 0 <= fraction < 1:
+        raise ConfigError(f"validation fraction {fraction}: choose a value in [0, 1)")
+    n = min(len(keys) - 1, max(1, round(fraction * len(keys)))) if fraction > 0 and len(keys) > 1 else 0
+    held = set(np.random.default_rng([seed, 2]).permutation(keys)[:n].tolist()) if n else set()
+    train = [s for s in samples if s.key not in held]
+    return train, ([s for s in samples if s.key in held] or train[: max(1, len(train) // 10)])
 
 
 @dataclass
@@ -159,11 +176,19 @@ def train_heads(
     *,
     bins: Bins,
     dataset_name: str,
+    loss_region: str = "graspable",
+    validation_fraction: float = 0.1,
+    epoch_report: EpochReport | None = None,
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
 
     ``dataset`` gives the frames (``load(key)``), ``bins`` the angle and width classes (the
-    dataset's width range), ``dataset_name`` is recorded in the checkpoint.
+    dataset's width range), ``dataset_name`` is recorded in the checkpoint. ``loss_region``:
+    where the angle and width losses count (``graspable``: the target's graspable pixels, the
+    only ones the decoder reads; ``all``: every pixel with FSG-Net's class weights). A seeded
+    ``validation_fraction`` of the frames is held out; after every epoch the head's figures on
+    them are recorded (``sgcli.grasp.validation``), the best epoch's weights are kept as the
+    head's, and a head that collapsed is marked in ``checkpoint.collapsed``.
     """
     preset = get_preset(preset_name)
     unknown = set(heads) - set(HEADS)
@@ -184,8 +209,16 @@ def train_heads(
             raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
     else:
         checkpoint = HeadsCheckpoint(preset, bins, dataset_name, heatmap)
+    if loss_region not in LOSS_REGIONS:
+        raise ConfigError(f"unknown loss region {loss_region!r}; choose {' or '.join(LOSS_REGIONS)}")
+    if checkpoint.epochs and checkpoint.loss_region != loss_region:
+        raise SgcliError(f"{out}: trained with the {checkpoint.loss_region!r} loss region; pass another --out")
+    checkpoint.loss_region = loss_region
     torch_device = resolve_device(device)
-    data = HeadsData(dataset, samples, candidates if heatmap == "candidate" else None, bins, preset.long_side, True, seed)
+    train_samples, held_out = split_held_out(samples, validation_fraction, seed)
+    source = candidates if heatmap == "candidate" else None
+    data = HeadsData(dataset, train_samples, source, bins, preset.long_side, True, seed)
+    validation = HeadsData(dataset, held_out, source, bins, preset.long_side, False, seed)
     weights = {
         "quality": None
         if preset.quality_foreground_weight == 1.0
@@ -196,11 +229,16 @@ def train_heads(
     for head in heads:
         torch.manual_seed(seed)
         net = checkpoint.model(head).to(torch_device)
+        if head in checkpoint.last_state:  # resume from the last epoch, not the best one
+            net.load_state_dict(checkpoint.last_state[head])
         optim = torch.optim.Adam(net.parameters(), lr=lr or preset.lr, weight_decay=1e-5)
         if head in checkpoint.optimizer:
             optim.load_state_dict(checkpoint.optimizer[head])
         w = weights[head]
-        loss_fn = nn.CrossEntropyLoss(weight=None if w is None else w.to(torch_device))
+        masked = head != "quality" and loss_region == "graspable"
+        loss_fn = nn.CrossEntropyLoss(
+            weight=None if w is None else w.to(torch_device), reduction="none" if masked else "mean"
+        )
         target_index = {"quality": 1, "angle": 2, "width": 3}[head]
         generator = torch.Generator().manual_seed(seed)
         start_epoch = checkpoint.epochs.get(head, 0)
@@ -216,15 +254,33 @@ def train_heads(
                 inputs, target = batch[0].to(torch_device), batch[target_index].to(torch_device)
                 optim.zero_grad()
                 loss = loss_fn(net(inputs), target)
+                if masked:
+                    # only where the decoder reads them: the graspable pixels (quality target 1)
+                    graspable = (batch[1] > 0).to(torch_device)
+                    loss = (loss * graspable).sum() / graspable.sum().clamp(min=1)
                 loss.backward()
                 optim.step()
                 total += float(loss.detach()) * len(inputs)
                 count += len(inputs)
                 if progress is not None:
                     progress(head, epoch, step + 1, len(loader), float(loss.detach()))
-            checkpoint.state[head] = {k: v.detach().cpu() for k, v in net.state_dict().items()}
+            state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+            checkpoint.last_state[head] = state
             checkpoint.optimizer[head] = optim.state_dict()
             checkpoint.epochs[head] = epoch + 1
             checkpoint.losses.setdefault(head, []).append(total / max(count, 1))
+            figures, collapse = head_figures(net, head, [validation[i] for i in range(len(validation))], torch_device)
+            history = checkpoint.validation.setdefault(head, [])
+            history.append(figures)
+            best = checkpoint.best_epoch.get(head)
+            if best is None or score_of(head, figures) > score_of(head, history[best - 1]):
+                checkpoint.best_epoch[head] = epoch + 1
+                checkpoint.state[head] = state
+                if collapse is None:
+                    checkpoint.collapsed.pop(head, None)
+                else:
+                    checkpoint.collapsed[head] = collapse
+            if epoch_report is not None:
+                epoch_report(head, epoch, figures, collapse)
             checkpoint.save(out)
     return checkpoint

@@ -4,7 +4,10 @@
 :func:`markdown_report` beside its results JSON; the HTML report shows the same
 tables. Runs are the dicts of a results JSON's ``runs`` (``RunMetrics.to_json()``).
 Metrics are shown in %, ``-`` where a run has no value; columns that no run fills
-are left out, so the table stays narrow.
+are left out, so the table stays narrow. With heads, the grasp columns come in
+threes: the heads, the ``rule`` (the mask-axis grasp on the same chosen mask,
+what a user gets without heads) and the ``oracle`` (the heads on the
+ground-truth mask's heatmap, what segmentation costs).
 """
 
 from __future__ import annotations
@@ -25,6 +28,10 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("ar1", "AR1"),
     ("a_sem", "A_sem"),
     ("a_sem_gr", "A_semGR"),
+    ("a_sem_rule", "A_sem rule"),
+    ("a_sem_gr_rule", "A_semGR rule"),
+    ("a_sem_oracle", "A_sem oracle"),
+    ("a_sem_gr_oracle", "A_semGR oracle"),
     ("present_precision", "present P"),
     ("present_recall", "present R"),
 )
@@ -116,7 +123,7 @@ def mean_over_folds(runs: Sequence[Mapping]) -> dict[str, dict[str, float]]:
         group = [r for r in runs if int(r["shots"]) == k]
         out[str(k)] = {
             m: float(np.mean([r[m] for r in group]))
-            for m, _ in METRICS[:7]
+            for m, _ in METRICS[:11]
             if all(r.get(m) is not None for r in group)
         }
     return out
@@ -172,12 +179,14 @@ def fold_table(runs: Sequence[Mapping]) -> Table:
 
 
 def split_table(runs: Sequence[Mapping]) -> Table:
-    """The paper's Table II / III layout: one row per run, every metric."""
-    columns = ["split", "shots", "episodes"] + [label for _, label in METRICS[:7]]
+    """The paper's Table II / III layout: one row per run, every metric (the heads' baselines
+    when there are heads)."""
+    shown = list(METRICS[:7]) + [m for m in METRICS[7:11] if any(r.get(m[0]) is not None for r in runs)]
+    columns = ["split", "shots", "episodes"] + [label for _, label in shown]
     table = Table("", columns)
     for r in runs:
         cells = [str(r["split"]) + ("" if r.get("fold") is None else f" f{r['fold']}"), str(r["shots"]), str(r["episodes"])]
-        table.add(cells + [pct(r.get(k)) for k, _ in METRICS[:7]])
+        table.add(cells + [pct(r.get(k)) for k, _ in shown])
     return table
 
 

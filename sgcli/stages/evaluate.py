@@ -29,6 +29,7 @@ from sgcli.datasets.episodes import negative_episodes
 from sgcli.datasets.index import build_index
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
+from sgcli.grasp.decode import mask_axis_grasp
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
@@ -42,6 +43,7 @@ from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayou
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
 from sgcli.structures.progress import Progress
+from sgcli.structures.proposals import soft_heatmap
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,12 @@ class RunMetrics:
     ar1: float
     a_sem: float | None = None
     a_sem_gr: float | None = None
+    # beside the heads, on the same episodes: the mask-axis rule on the chosen mask (the grasp
+    # without heads) and the heads on the ground-truth mask's heatmap (what segmentation costs)
+    a_sem_rule: float | None = None
+    a_sem_gr_rule: float | None = None
+    a_sem_oracle: float | None = None
+    a_sem_gr_oracle: float | None = None
     present_precision: float | None = None
     present_recall: float | None = None
     episodes_file: str = ""
@@ -133,7 +141,8 @@ def evaluate_run(
     """Metrics and per-episode rows of one episodes file."""
     start = time.perf_counter()
     ious = IoUAccumulator()
-    grasps = GraspAccumulator()
+    grasps, rule, oracle = GraspAccumulator(), GraspAccumulator(), GraspAccumulator()
+    oracle_rng = np.random.default_rng([seed, 3])
     coco = CocoCollector(dataset.class_names())
     predictor = GraspPredictor(heads, device, seed) if heads is not None else None
     rows = []
@@ -165,9 +174,24 @@ def evaluate_run(
             if row >= 0 and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 rect = predictor.grasp(frame.depth, _heatmap(candidates, int(row)), fx).rect
-            sem, sem_gr = grasp_hits(rect, target, iou_mode, (frame.height, frame.width))
+            shape = (frame.height, frame.width)
+            sem, sem_gr = grasp_hits(rect, target, iou_mode, shape)
             grasps.add(sem, sem_gr)
-            record.update({"grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr})
+            rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
+            rule_hits = grasp_hits(rule_rect, target, iou_mode, shape)
+            rule.add(*rule_hits)
+            oracle_rect = None
+            if gt.any() and frame.depth is not None:
+                fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
+                # its own generator: the heads' own tie-breaks stay those of a run without it
+                oracle_rect = predictor.grasp(frame.depth, soft_heatmap(gt), fx, oracle_rng).rect
+            oracle_hits = grasp_hits(oracle_rect, target, iou_mode, shape)
+            oracle.add(*oracle_hits)
+            record.update({
+                "grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr,
+                "a_sem_rule": rule_hits[0], "a_sem_gr_rule": rule_hits[1],
+                "a_sem_oracle": oracle_hits[0], "a_sem_gr_oracle": oracle_hits[1],
+            })  # fmt: skip
         rows.append(record)
         if progress is not None:
             progress(i + 1, len(results.episodes))
@@ -187,6 +211,10 @@ def evaluate_run(
         ar1=ap["AR1"],
         a_sem=grasps.a_sem() if heads is not None else None,
         a_sem_gr=grasps.a_sem_gr() if heads is not None else None,
+        a_sem_rule=rule.a_sem() if heads is not None else None,
+        a_sem_gr_rule=rule.a_sem_gr() if heads is not None else None,
+        a_sem_oracle=oracle.a_sem() if heads is not None else None,
+        a_sem_gr_oracle=oracle.a_sem_gr() if heads is not None else None,
         extra={"support_mode": str(results.attrs.get("support_mode", "")), "coco_gt": str(gt_path), "coco_results": str(dt_path)},
     )
     threshold = float(results.attrs.get("threshold", math.nan))
@@ -252,6 +280,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "iou_mode": request.iou_mode,
         "heads": None if request.heads is None else str(request.heads),
         "heads_preset": None if heads is None else heads.preset.to_json(),
+        "heads_collapsed": None if heads is None else heads.collapsed,
         "candidates": json.loads(candidates.attrs.get("config", "{}")),
         "embeddings": _stored_config(run.embeddings),
         "heads_training": None

@@ -16,7 +16,7 @@ from sgcli.errors import DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS
-from sgcli.grasp.train import Sample, TrainProgress, train_heads
+from sgcli.grasp.train import EpochReport, Sample, TrainProgress, train_heads
 from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, HeadsKey, RunLayout
@@ -41,6 +41,8 @@ class TrainHeadsRequest:
     batch_size: int | None = None
     lr: float | None = None
     device: str = "cpu"
+    loss_region: str = "graspable"  # where the angle and width losses count (sgcli.grasp.train)
+    validation_fraction: float = 0.1  # of the split's frames, held out for the per-epoch figures
 
     @property
     def run(self) -> RunLayout:
@@ -65,7 +67,9 @@ class TrainHeadsSummary:
     checkpoint: HeadsCheckpoint
 
 
-def run_train_heads(request: TrainHeadsRequest, progress: TrainProgress | None = None) -> TrainHeadsSummary:
+def run_train_heads(
+    request: TrainHeadsRequest, progress: TrainProgress | None = None, epoch_report: EpochReport | None = None
+) -> TrainHeadsSummary:
     """Train (or resume) the request's heads; the checkpoint is written after every epoch."""
     dataset, run = request.dataset, request.run
     episodes_path = run.episodes(request.episodes_key)
@@ -82,6 +86,8 @@ def run_train_heads(request: TrainHeadsRequest, progress: TrainProgress | None =
             dataset, samples, candidates, out, request.preset, request.epochs, request.heads,
             request.heatmap, request.device, request.seed, request.batch_size, request.lr, progress,
             bins=Bins.for_widths(dataset.grasp_width_range), dataset_name=dataset.name,
+            loss_region=request.loss_region, validation_fraction=request.validation_fraction,
+            epoch_report=epoch_report,
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)
 

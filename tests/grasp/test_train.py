@@ -101,3 +101,45 @@ def test_no_grasps_is_refused(trained):
     index.n_grasps[:] = 0
     with pytest.raises(SgcliError, match="no grasps"):
         samples_from_episodes(results, "candidate", index)
+
+
+class ConstantHead(torch.nn.Module):
+    """A collapsed head: the same logits at every pixel, whatever the input."""
+
+    def __init__(self, n_classes: int, favoured: int) -> None:
+        super().__init__()
+        self.bias = torch.nn.Parameter(torch.zeros(n_classes))
+        with torch.no_grad():
+            self.bias[favoured] = 3.0
+
+    def forward(self, x):
+        n, _, h, w = x.shape
+        return self.bias.view(1, -1, 1, 1).expand(n, -1, h, w)
+
+
+def test_collapse_detector_fires_on_a_constant_head_only(trained):
+    dataset, cache, paths, out, checkpoint, _, samples = trained
+    from sgcli.grasp.train import HeadsData
+    from sgcli.grasp.validation import head_figures
+
+    with CandidateStore(paths.candidates) as candidates:
+        data = HeadsData(dataset, samples[:6], candidates, checkpoint.bins, checkpoint.preset.long_side, False, 0)
+        items = [data[i] for i in range(len(data))]
+        for head, n in (("angle", checkpoint.bins.n_angle), ("width", checkpoint.bins.n_width_classes), ("quality", 2)):
+            _, reason = head_figures(ConstantHead(n, 1), head, items, torch.device("cpu"))
+            assert reason is not None, head
+            _, reason = head_figures(checkpoint.model(head), head, items, torch.device("cpu"))
+            assert reason is None, (head, reason)
+    assert not checkpoint.collapsed and checkpoint.warning() is None
+
+
+def test_held_out_figures_and_best_epoch(trained):
+    checkpoint = trained[4]
+    for head in ("quality", "angle", "width"):
+        history = checkpoint.validation[head]
+        assert len(history) == 10
+        assert 1 <= checkpoint.best_epoch[head] <= 10
+    # the angle head learned the grasps' angles on held-out frames: far above one bin in 18
+    best_angle = checkpoint.validation["angle"][checkpoint.best_epoch["angle"] - 1]["accuracy"]
+    assert best_angle > 3 / 18, checkpoint.validation["angle"]
+    assert checkpoint.loss_region == "graspable"
