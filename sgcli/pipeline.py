@@ -6,6 +6,12 @@ against the supports' prototype, the heads on depth + the chosen heatmap,
 decoding, and reprojection into the camera frame. The command ``sgcli grasp``
 is this class behind a command line.
 
+For a robot (docs/api.md): the approach is the table's normal (fitted on the
+plane proposal's depth; the optical axis when no plane is found), the grasp
+must fit the gripper's stroke ``max_opening`` (else the next-best ranked
+grasp that fits, else "not found" with a reason), and the grasp point lies
+``min(height / 2, finger_depth)`` below the object's top.
+
     from sgcli import Pipeline, load_supports
     pipeline = Pipeline(segmentator="classic", embedder="handcrafted", heads="heads-cpu.pt")
     result = pipeline.grasp(rgb, depth, K, load_supports("supports/mug"))
@@ -20,12 +26,20 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.errors import DataError
+from sgcli.errors import ConfigError, DataError
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import prototype, rank
 from sgcli.fewshot.registry import build_embedder
-from sgcli.geometry.camera import reproject
-from sgcli.grasp.decode import mask_axis_grasp
+from sgcli.geometry.camera import (
+    Plane,
+    band_extent,
+    grasp_depth,
+    lower_to_grasp_depth,
+    object_height,
+    reproject,
+    table_plane,
+)
+from sgcli.grasp.decode import MASK_MARGIN, mask_axis_grasps
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.segment.registry import build_segmentator
@@ -33,6 +47,13 @@ from sgcli.structures import rle as rle_utils
 from sgcli.structures.frame import Frame
 from sgcli.structures.proposals import Proposals
 from sgcli.structures.supports import SupportPicture
+
+#: the Franka Emika hand of the paper: 80 mm stroke
+DEFAULT_MAX_OPENING_M = 0.08
+#: how far below an object's top the fingertips may reach (the Franka fingertips' usable length)
+DEFAULT_FINGER_DEPTH_M = 0.03
+#: ranked grasps considered against the stroke (heads: decoded + alternatives by Q_f)
+RANKED_GRASPS = 16
 
 
 @dataclass
@@ -49,6 +70,17 @@ class GraspResult:
         mask_rle: the chosen mask (COCO RLE), or None.
         position_m, opening_m, closing, approach: the grasp in the camera frame
             (metres; unit vectors), None without valid depth at the centre.
+            ``position_m`` is the grasp point, ``grasp_depth_m`` below the
+            object's top along the approach; ``surface_m`` the depth at the
+            grasp centre (the top surface there).
+        approach_source: ``table-normal`` (``approach = -table_plane.normal``)
+            or ``optical-axis`` (no table plane found).
+        table_plane: the table in the camera frame (normal toward the camera), or None.
+        object_height_m: the object's top above the table (90th percentile of
+            its mask's heights), None without a plane.
+        grasp_rank: index of the returned grasp in the ranked list (0: the best).
+        skipped: the better-ranked grasps passed over: rank, opening, why.
+        reason: why ``found`` is False (None when found).
         candidates: every candidate considered: box, segmentator score, similarity.
     """
 
@@ -62,6 +94,16 @@ class GraspResult:
     opening_m: float | None = None
     closing: np.ndarray | None = None
     approach: np.ndarray | None = None
+    surface_m: np.ndarray | None = None
+    grasp_depth_m: float | None = None
+    object_height_m: float | None = None
+    approach_source: str = "optical-axis"
+    table_plane: Plane | None = None
+    grasp_rank: int | None = None
+    skipped: list[dict] = field(default_factory=list)
+    reason: str | None = None
+    max_opening_m: float = DEFAULT_MAX_OPENING_M
+    finger_depth_m: float = DEFAULT_FINGER_DEPTH_M
     candidates: list[dict] = field(default_factory=list)
     above_threshold: list[int] = field(default_factory=list)
 
@@ -75,8 +117,10 @@ class GraspResult:
             grasp = {"x": x, "y": y, "theta": theta, "w": w, "h": h}
         return {
             "found": self.found,
+            "reason": self.reason,
             "grasp_px": grasp,
             "grasp_source": self.grasp_source,
+            "grasp_rank": self.grasp_rank,
             "quality": self.quality,
             "similarity": self.similarity,
             "mask_rle": None if self.mask_rle is None else rle_utils.to_json(self.mask_rle),
@@ -84,10 +128,17 @@ class GraspResult:
             if self.position_m is None
             else {
                 "position_m": listify(self.position_m),
+                "surface_m": listify(self.surface_m),
+                "grasp_depth_m": self.grasp_depth_m,
+                "object_height_m": self.object_height_m,
                 "opening_m": self.opening_m,
                 "closing": listify(self.closing),
                 "approach": listify(self.approach),
+                "approach_source": self.approach_source,
             },
+            "table_plane": None if self.table_plane is None else self.table_plane.to_json(),
+            "gripper": {"max_opening_m": self.max_opening_m, "finger_depth_m": self.finger_depth_m},
+            "skipped": self.skipped,
             "candidates": self.candidates,
             "above_threshold": self.above_threshold,
         }
@@ -118,6 +169,12 @@ class Pipeline:
             chosen mask across its minor axis.
         threshold: multi-instance threshold: no candidate at or above it means
             "target not found" (``found`` False); None always takes the best.
+        max_opening: the gripper's stroke in metres (default 0.08, the Franka
+            hand): the best ranked grasp that opens no wider is returned; none
+            fits -> ``found`` False with a ``reason``.
+        finger_depth: metres the fingertips may reach below the object's top
+            (default 0.03); the grasp point lies ``min(height / 2, finger_depth)``
+            below the top.
         segmentator_options, embedder_options: keyword options of the builders
             (e.g. ``{"sam_checkpoint": ..., "model": "vit_h"}``, ``{"checkpoint": ...}``).
     """
@@ -134,7 +191,13 @@ class Pipeline:
         segmentator_options: dict | None = None,
         embedder_options: dict | None = None,
         seed: int = 0,
+        max_opening: float = DEFAULT_MAX_OPENING_M,
+        finger_depth: float = DEFAULT_FINGER_DEPTH_M,
     ) -> None:
+        if not max_opening > 0:
+            raise ConfigError(f"--max-opening must be > 0 metres, got {max_opening}")
+        if not finger_depth >= 0:
+            raise ConfigError(f"--finger-depth must be >= 0 metres, got {finger_depth}")
         self.segmentator = build_segmentator(segmentator, None, device=device, **(segmentator_options or {}))
         self.embedder = build_embedder(embedder, device=device, **(embedder_options or {}))
         self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None
@@ -142,6 +205,8 @@ class Pipeline:
         self.filter_config = filter_config
         self.crop_config = crop_config
         self.seed = seed
+        self.max_opening = float(max_opening)
+        self.finger_depth = float(finger_depth)
 
     def prototype(self, supports: list[SupportPicture]) -> np.ndarray:
         """(D,) unit prototype of the supports."""
@@ -154,8 +219,34 @@ class Pipeline:
         return prototype(np.stack(features))
 
     def propose(self, frame: Frame) -> Proposals:
+        """The candidates of one frame: the segmentator's proposals the paper's filter keeps."""
+        return self._propose(frame)[0]
+
+    def _propose(self, frame: Frame) -> tuple[Proposals, Plane | None]:
+        """The kept candidates and the table plane in the camera frame (None: not found).
+
+        The plane is fitted on the valid depth of the filter's plane proposal
+        (the largest), not of its hole-filled region: the convex-hull fill
+        covers the objects standing on the table.
+        """
         proposals = self.segmentator.propose(frame)
-        return proposals.select(filter_candidates(proposals, self.filter_config).keep)
+        filtered = filter_candidates(proposals, self.filter_config)
+        plane = None
+        if filtered.plane_index >= 0 and frame.depth is not None and frame.intrinsics is not None:
+            region = rle_utils.decode_one(proposals.rles[filtered.plane_index])
+            plane = table_plane(frame.depth, frame.intrinsics, region, seed=self.seed)
+        return proposals.select(filtered.keep), plane
+
+    def ranked_grasps(self, frame: Frame, candidates: Proposals, chosen: int, mask: np.ndarray):
+        """(rects (M, 5), qualities (M,) or None, source): the chosen candidate's grasps, best first."""
+        if self.predictor is not None:
+            heatmap = candidates.heatmaps[chosen] if candidates.heatmaps is not None else mask.astype(np.uint8) * 255
+            # A fresh generator per call: the same frame always gives the same grasp.
+            decoded = self.predictor.grasps(
+                frame.depth, heatmap, float(frame.intrinsics[0, 0]), np.random.default_rng(self.seed), RANKED_GRASPS
+            )
+            return np.stack([d.rect for d in decoded]), np.array([d.quality for d in decoded]), "heads"
+        return mask_axis_grasps(mask), None, "mask-axis"
 
     def grasp(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, supports: list[SupportPicture]) -> GraspResult:
         """The grasp of the target in one frame.
@@ -169,9 +260,10 @@ class Pipeline:
         K = check_frame(rgb, depth, K)
         proto = self.prototype(supports)
         frame = Frame("query", rgb, depth.astype(np.float32), np.zeros(rgb.shape[:2], np.int32), {}, K)
-        candidates = self.propose(frame)
+        candidates, plane = self._propose(frame)
+        gripper = {"max_opening_m": self.max_opening, "finger_depth_m": self.finger_depth, "table_plane": plane}
         if len(candidates) == 0:
-            return GraspResult(found=False)
+            return GraspResult(found=False, reason="no candidate mask left after the filter", **gripper)
         masks = rle_utils.decode(candidates.rles)
         crops, crop_masks = masked_crops(rgb, masks, self.embedder.input_size, self.crop_config)
         features = self.embedder.embed(crops, crop_masks)
@@ -183,7 +275,10 @@ class Pipeline:
             for i in range(len(candidates))
         ]
         if self.threshold is not None and len(ranking.above) == 0:
-            return GraspResult(found=False, similarity=ranking.similarity, candidates=listed)
+            reason = f"no candidate at or above the threshold {self.threshold:g} (best similarity {ranking.similarity:.3f})"
+            return GraspResult(
+                found=False, similarity=ranking.similarity, candidates=listed, reason=reason, **gripper
+            )
         chosen = ranking.chosen
         result = GraspResult(
             found=True,
@@ -191,18 +286,83 @@ class Pipeline:
             mask_rle=candidates.rles[chosen],
             candidates=listed,
             above_threshold=[int(i) for i in ranking.above],
+            **gripper,
         )
-        if self.predictor is not None:
-            heatmap = candidates.heatmaps[chosen] if candidates.heatmaps is not None else masks[chosen].astype(np.uint8) * 255
-            # A fresh generator per call: the same frame always gives the same grasp.
-            decoded = self.predictor.grasp(frame.depth, heatmap, float(K[0, 0]), np.random.default_rng(self.seed))
-            result.grasp_px, result.quality, result.grasp_source = decoded.rect, decoded.quality, "heads"
+        rects, qualities, result.grasp_source = self.ranked_grasps(frame, candidates, chosen, masks[chosen])
+        height = object_height(frame.depth, K, masks[chosen], plane) if plane is not None else float("nan")
+        known = plane is not None and np.isfinite(height)
+        heights = height if known else None
+        camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
+        if result.grasp_source == "mask-axis":
+            # Metric openings, then the alternatives to the minor axis narrowest first.
+            rects = metric_openings(rects, camera, frame.depth, K, masks[chosen], plane)
+            camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
+            widths = np.where(camera.valid, camera.width, np.inf)[1:]
+            rects = rects[np.concatenate([[0], 1 + np.argsort(widths, kind="stable")])]
+            camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
+        fits = camera.valid & (camera.width <= self.max_opening)
+        if fits.any():
+            pick = int(np.flatnonzero(fits)[0])
+        elif not camera.valid.any():
+            pick = 0  # no depth anywhere near the grasps: the best grasp in pixels, no camera frame
         else:
-            result.grasp_px, result.grasp_source = mask_axis_grasp(masks[chosen]), "mask-axis"
-        camera = reproject(result.grasp_px, frame.depth, K)
-        if bool(camera.valid[0]):
-            result.position_m = camera.position[0]
-            result.opening_m = float(camera.width[0])
-            result.closing = camera.closing[0]
-            result.approach = camera.approach[0]
+            narrowest = float(np.nanmin(camera.width))
+            result.found = False
+            result.reason = (
+                f"no grasp of the target fits the gripper: the narrowest of {len(rects)} ranked grasps "
+                f"opens {narrowest:.3f} m, wider than --max-opening {self.max_opening:.3f} m"
+            )
+            result.skipped = _skipped(camera, len(rects))
+            return result
+        result.skipped = _skipped(camera, pick)
+        result.grasp_px, result.grasp_rank = rects[pick], pick
+        result.quality = None if qualities is None else float(qualities[pick])
+        if bool(camera.valid[pick]):
+            surface = camera.position[pick]
+            result.surface_m = surface
+            result.opening_m = float(camera.width[pick])
+            result.closing = camera.closing[pick]
+            result.approach = camera.approach[pick]
+            result.approach_source = "table-normal" if plane is not None else "optical-axis"
+            if known:
+                result.object_height_m = float(height)
+                result.grasp_depth_m = grasp_depth(height, self.finger_depth)
+                result.position_m = lower_to_grasp_depth(surface, plane, height, result.grasp_depth_m)
+            else:  # no table: the height is unknown, the grasp point stays on the surface
+                result.grasp_depth_m = 0.0
+                result.position_m = surface
         return result
+
+
+def metric_openings(
+    rects: np.ndarray, camera, depth: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None
+) -> np.ndarray:
+    """Mask-axis grasps re-opened to the object's metric width (plus the rule's margin).
+
+    Each grasp's opening becomes the extent of the mask's 3-D points across
+    its closing line (:func:`~sgcli.geometry.camera.band_extent`) times
+    ``1 + MASK_MARGIN``; the pixel width is scaled to match (h = w / 2), so
+    reprojecting the rectangle gives that opening. Grasps without the depth
+    for it keep the silhouette's width.
+    """
+    rects = rects.copy()
+    for i in range(len(rects)):
+        if not camera.valid[i]:
+            continue
+        extent = band_extent(depth, K, mask, rects[i], camera.closing[i], plane=plane)
+        if np.isfinite(extent) and extent > 0 and camera.width[i] > 0:
+            rects[i, 3] *= extent * (1 + MASK_MARGIN) / camera.width[i]
+            rects[i, 4] = rects[i, 3] / 2
+    return rects
+
+
+def _skipped(camera, upto: int) -> list[dict]:
+    """The ranked grasps before ``upto``: why each was passed over."""
+    return [
+        {
+            "rank": j,
+            "opening_m": float(camera.width[j]) if camera.valid[j] else None,
+            "why": "wider than max_opening" if camera.valid[j] else "no valid depth",
+        }
+        for j in range(upto)
+    ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -64,12 +65,20 @@ def test_api_finds_each_present_target(scene):
         assert result.found and result.grasp_source == "mask-axis"
         x, y = (int(round(v)) for v in result.grasp_px[:2])
         hits += bool(query.class_mask(c)[y, x])
-        # The camera-frame centre is the pinhole back-projection of the pixel centre.
+        # The surface point is the pinhole back-projection of the pixel centre.
         K = query.intrinsics
-        z = result.position_m[2]
-        assert result.position_m[0] == pytest.approx(z * (result.grasp_px[0] - K[0, 2]) / K[0, 0], abs=1e-6)
-        assert 0.3 < z < 1.0 and result.opening_m > 0
-        assert result.approach.tolist() == [0.0, 0.0, 1.0]
+        z = result.surface_m[2]
+        assert result.surface_m[0] == pytest.approx(z * (result.grasp_px[0] - K[0, 2]) / K[0, 0], abs=1e-6)
+        assert 0.3 < z < 1.0 and 0 < result.opening_m <= 0.08
+        # The approach is the table's normal, down onto it; the jaws close across it.
+        assert result.approach_source == "table-normal" and result.table_plane is not None
+        np.testing.assert_allclose(result.approach, -result.table_plane.normal)
+        assert abs(result.approach @ result.closing) < 1e-9
+        # The grasp point: grasp_depth_m below the object's top along the approach.
+        plane, top = result.table_plane, result.object_height_m
+        assert result.grasp_depth_m == pytest.approx(min(top / 2, 0.03))
+        assert plane.height(result.position_m) == pytest.approx(top - result.grasp_depth_m)
+        np.testing.assert_allclose(np.cross(result.position_m - result.surface_m, result.approach), 0, atol=1e-9)
         assert len(result.candidates) >= 1
     print(f"grasp on the target for {hits} of {len(present)} classes")
     assert hits >= len(present) - 1
@@ -157,3 +166,154 @@ def test_bad_input(scene, tmp_path):
         assert "Traceback" not in result.output
     with pytest.raises(Exception, match="empty"):
         SupportPicture(query.rgb, np.zeros(query.rgb.shape[:2], bool))
+
+
+# ---- a grasp a robot can execute: tilted table, stroke, grasp depth ---------------------------
+
+
+@pytest.fixture(scope="module")
+def tilted():
+    """A table tilted ~21 degrees from facing the camera, a cross 5 cm high and a box 8 cm high."""
+    from tests.geometry.test_approach import box_mask, cross_mask, tilted_scene
+
+    cross, box = cross_mask(), box_mask(30, 30, 60, 54)
+    rgb, depth, _ = tilted_scene([(cross, 0.05), (box, 0.08)])
+    return rgb, depth, cross, box
+
+
+def test_approach_along_the_table_normal_and_grasp_depth(tilted):
+    from tests.geometry.test_approach import NORMAL, K
+
+    rgb, depth, _, box = tilted
+    for finger_depth, below in ((0.03, 0.03), (0.05, 0.04)):  # min(height / 2, finger_depth)
+        result = Pipeline(finger_depth=finger_depth).grasp(rgb, depth, K, [SupportPicture(rgb, box)])
+        assert result.found and result.grasp_rank == 0 and result.reason is None
+        assert result.approach_source == "table-normal"
+        np.testing.assert_allclose(result.table_plane.normal, NORMAL, atol=1e-4)
+        np.testing.assert_allclose(result.approach, -NORMAL, atol=1e-4)  # down onto the table
+        assert abs(result.approach @ result.closing) < 1e-9
+        assert result.object_height_m == pytest.approx(0.08, abs=1e-4)
+        assert result.grasp_depth_m == pytest.approx(below)
+        assert result.table_plane.height(result.position_m) == pytest.approx(0.08 - below, abs=1e-4)
+        assert (result.position_m - result.surface_m) @ result.approach == pytest.approx(below, abs=1e-4)
+        data = result.to_json()["camera_frame"]
+        assert data["approach_source"] == "table-normal" and data["grasp_depth_m"] == pytest.approx(below)
+    plane = result.to_json()["table_plane"]
+    assert set(plane) == {"normal", "offset_m", "inliers", "tilt_deg"}
+    print(f"\ntilted table: approach {math.degrees(math.acos(result.approach[2])):.2f} deg off the optical axis")
+
+
+def test_no_plane_falls_back_to_the_optical_axis(tilted):
+    from sgcli.segment.candidate_filter import FilterConfig
+    from tests.geometry.test_approach import K
+
+    rgb, depth, _, box = tilted
+    result = Pipeline(filter_config=FilterConfig(enabled=False)).grasp(rgb, depth, K, [SupportPicture(rgb, box)])
+    assert result.found and result.table_plane is None
+    assert result.approach_source == "optical-axis" and result.approach.tolist() == [0.0, 0.0, 1.0]
+    assert result.closing[2] == 0.0
+    assert result.grasp_depth_m == 0.0 and result.object_height_m is None  # no table: the height is unknown
+    np.testing.assert_array_equal(result.position_m, result.surface_m)
+    data = result.to_json()
+    assert data["table_plane"] is None and data["camera_frame"]["approach_source"] == "optical-axis"
+
+
+def test_stroke_takes_the_next_best_mask_axis_grasp(tilted):
+    from tests.geometry.test_approach import K
+
+    rgb, depth, cross, _ = tilted
+    support = [SupportPicture(rgb, cross)]
+    wide = Pipeline(max_opening=0.25).grasp(rgb, depth, K, support)
+    assert wide.found and wide.grasp_rank == 0 and wide.skipped == []  # across the minor axis: 19 cm
+    narrow = Pipeline().grasp(rgb, depth, K, support)  # the Franka's 8 cm
+    assert narrow.found and narrow.grasp_rank >= 1
+    assert narrow.opening_m <= 0.08 < wide.opening_m
+    assert [s["rank"] for s in narrow.skipped] == list(range(narrow.grasp_rank))
+    assert all(s["opening_m"] > 0.08 and s["why"] == "wider than max_opening" for s in narrow.skipped)
+    assert narrow.skipped[0]["opening_m"] == pytest.approx(wide.opening_m)
+    # the pixel rectangle reprojects to the metric opening
+    from sgcli.geometry.camera import reproject
+
+    again = reproject(narrow.grasp_px, depth, K, plane=narrow.table_plane, heights=narrow.object_height_m)
+    assert again.width[0] == pytest.approx(narrow.opening_m, rel=1e-9)
+    none = Pipeline(max_opening=0.02).grasp(rgb, depth, K, support)
+    assert not none.found and none.grasp_px is None and "--max-opening 0.020" in none.reason
+    assert none.to_json()["reason"] == none.reason and len(none.skipped) == 12
+    print(f"\ncross: minor axis opens {wide.opening_m:.3f} m; with an 8 cm stroke grasp {narrow.grasp_rank} "
+          f"opens {narrow.opening_m:.3f} m")  # fmt: skip
+
+
+def test_stroke_takes_the_next_best_heads_grasp(tilted):
+    from sgcli.grasp.decode import DecodedGrasp
+    from tests.geometry.test_approach import K
+
+    rgb, depth, _, box = tilted
+
+    class Heads:  # the decoder's ranked list: a wide best grasp, then one that fits
+        def grasps(self, depth, heatmap, fx, rng, k):
+            return [
+                DecodedGrasp(np.array([45.0, 42.0, 0.0, 90.0, 45.0]), 0.9),
+                DecodedGrasp(np.array([45.0, 42.0, 0.3, 30.0, 15.0]), 0.7),
+            ]
+
+    pipeline = Pipeline()
+    pipeline.predictor = Heads()
+    result = pipeline.grasp(rgb, depth, K, [SupportPicture(rgb, box)])
+    assert result.found and result.grasp_source == "heads"
+    assert result.grasp_rank == 1 and result.quality == 0.7 and result.opening_m <= 0.08
+    assert result.grasp_px[3] == 30.0  # heads' widths are the width head's, not re-measured
+    assert result.skipped[0]["rank"] == 0 and result.skipped[0]["opening_m"] > 0.08
+
+
+def test_decode_grasps_ranks_alternatives():
+    from sgcli.grasp.bins import Bins
+    from sgcli.grasp.decode import decode_grasp, decode_grasps
+    from sgcli.grasp.targets import WorkGrid
+
+    grid = WorkGrid.for_frame(120, 160, 160)
+    bins = Bins(width_max=90.0, width_unit="px")
+    q = np.full((2, grid.padded_height, grid.padded_width), 0.0, np.float32)
+    yy, xx = np.mgrid[: grid.padded_height, : grid.padded_width]
+    q[1] = 6 * np.exp(-((xx - 40) ** 2 + (yy - 40) ** 2) / 50) + 4 * np.exp(-((xx - 120) ** 2 + (yy - 80) ** 2) / 50)
+    angle = np.zeros((18, *q.shape[1:]), np.float32)
+    width = np.zeros((bins.n_width_classes, *q.shape[1:]), np.float32)
+    width[3, :, :80] = 5.0  # the best peak's width class 3, the other's class 1
+    width[1, :, 80:] = 5.0
+    ranked = decode_grasps(q, angle, width, grid, bins, None, None, np.random.default_rng(0), k=5, spacing=4)
+    first = decode_grasp(q, angle, width, grid, bins, None, None, np.random.default_rng(0))
+    np.testing.assert_array_equal(ranked[0].rect, first.rect)
+    assert len(ranked) == 5 and [r.quality for r in ranked[1:]] == sorted((r.quality for r in ranked[1:]), reverse=True)
+    centres = np.array([r.rect[:2] for r in ranked])
+    gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2) + np.eye(5) * 99
+    assert gaps.min() > 4  # suppression: no two within `spacing` grid pixels (scale 1 here)
+    again = decode_grasps(q, angle, width, grid, bins, None, None, np.random.default_rng(0), k=5, spacing=4)
+    assert [r.rect.tolist() for r in again] == [r.rect.tolist() for r in ranked]
+
+
+def test_cli_stroke_exit_3_with_a_reason(tilted, tmp_path):
+    from tests.geometry.test_approach import K
+
+    rgb, depth, cross, _ = tilted
+    write_png(tmp_path / "rgb.png", rgb)
+    np.save(tmp_path / "depth.npy", depth)
+    (tmp_path / "K.json").write_text(json.dumps({"K": K.tolist()}))
+    write_png(tmp_path / "mask.png", cross.astype(np.uint8) * 255)
+    out = tmp_path / "g.json"
+    base = ["grasp", "--rgb", tmp_path / "rgb.png", "--depth", tmp_path / "depth.npy", "--intrinsics",
+            tmp_path / "K.json", "--support", f"{tmp_path / 'rgb.png'}:{tmp_path / 'mask.png'}", "--out", out]  # fmt: skip
+    result = invoke(*base, "--max-opening", 0.02)
+    assert result.exit_code == 3, result.output
+    data = json.loads(out.read_text())
+    assert data["found"] is False and "wider than --max-opening 0.020 m" in data["reason"]
+    assert data["gripper"] == {"max_opening_m": 0.02, "finger_depth_m": 0.03}
+    (line,) = result.output.strip().splitlines()  # one line
+    assert line.startswith("not found: no grasp of the target fits the gripper")
+    result = invoke(*base, "--finger-depth", 0.01)
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["grasp_rank"] >= 1 and data["camera_frame"]["opening_m"] <= 0.08
+    assert data["camera_frame"]["grasp_depth_m"] == pytest.approx(0.01)
+    assert data["camera_frame"]["approach_source"] == "table-normal"
+    assert "ranked grasp" in result.output
+    result = invoke(*base, "--max-opening", -1)
+    assert result.exit_code == 2 and "--max-opening must be > 0" in result.output

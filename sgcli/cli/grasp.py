@@ -37,6 +37,8 @@ def grasp(
     embedder: EmbedderOpt = "handcrafted",
     heads: Annotated[Path | None, typer.Option(help="Heads checkpoint (without: the mask's minor axis).")] = None,
     threshold: Annotated[float | None, typer.Option(help="Similarity below which the target is 'not found' (exit 3).")] = None,
+    max_opening: Annotated[float, typer.Option(help="Gripper stroke in metres: wider grasps are passed over for the next-best (none fits: exit 3).")] = 0.08,
+    finger_depth: Annotated[float, typer.Option(help="Metres the fingertips may reach below the object's top; grasp depth = min(height / 2, this).")] = 0.03,
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint for --segmentator sam.")] = None,
     sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.")] = "vit_h",
     checkpoint: Annotated[Path | None, typer.Option(help="PMF / DINO checkpoint for --embedder pmf|dino.")] = None,
@@ -46,7 +48,7 @@ def grasp(
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
-    """Find the target shown by the supports in one RGB-D frame and return a grasp (exit 0; 3 = not found)."""
+    """Find the target shown by the supports in one RGB-D frame and return a grasp (exit 0; 3 = not found or no grasp fits the gripper)."""
     from sgcli.pipeline import Pipeline
     from sgcli.support import load_supports
 
@@ -66,6 +68,8 @@ def grasp(
         device,
         segmentator_options={"sam_checkpoint": sam_checkpoint, "model": sam_model},
         embedder_options={"checkpoint": checkpoint},
+        max_opening=max_opening,
+        finger_depth=finger_depth,
     )
     result = pipeline.grasp(image, depth_m, K, supports)
     atomic_write_text(out, json.dumps(result.to_json(), indent=2))
@@ -77,14 +81,17 @@ def grasp(
         mask = rle_utils.decode_one(result.mask_rle) if result.mask_rle is not None else None
         write_png(overlay, grasp_overlay(image, mask, result.grasp_px))
     if not result.found:
-        console.print(f"target not found ({len(result.candidates)} candidates); wrote {out}")
+        console.print(f"not found: {result.reason} ({len(result.candidates)} candidates); wrote {out}", markup=False, soft_wrap=True)
         raise typer.Exit(NOT_FOUND)
     g = result.grasp_px
     where = (
-        f", centre {result.position_m.round(3).tolist()} m, opening {result.opening_m:.3f} m"
+        f", grasp point {result.position_m.round(3).tolist()} m ({result.grasp_depth_m:.3f} m below the top), "
+        f"opening {result.opening_m:.3f} m, approach {result.approach_source}"
         if result.position_m is not None
         else ", no valid depth at the centre"
     )
+    if result.grasp_rank:
+        where += f"; ranked grasp {result.grasp_rank} (the better ones open wider than {max_opening:.3f} m)"
     console.print(
         f"grasp at ({g[0]:.1f}, {g[1]:.1f}) px, {g[2]:+.2f} rad, {g[3]:.1f} px wide ({result.grasp_source}), "
         f"similarity {result.similarity:.3f}{where}; wrote {out}"

@@ -3,7 +3,7 @@
 - :mod:`~sgcli.geometry.exact_iou`: exact rotated-rectangle IoU (polygon clipping).
 - :mod:`~sgcli.geometry.raster`: GG-CNN's pixel-counting IoU and its rasteriser.
 - :mod:`~sgcli.geometry.matching`: A_semGR's and A_sem's rules (angles, matches, containment).
-- :mod:`~sgcli.geometry.camera`: pixel grasps to the camera frame, openings in mm.
+- :mod:`~sgcli.geometry.camera`: pixel grasps to the camera frame, the table plane, grasp depth, openings in mm.
 
 Rectangles are ``(x, y, theta, w, h)`` as :mod:`sgcli.structures.rectangles`
 defines them; IoUs, angles and camera-frame values come back as float64,

@@ -13,7 +13,7 @@ import torch
 
 from sgcli.device import resolve_device
 from sgcli.grasp.checkpoint import HeadsCheckpoint
-from sgcli.grasp.decode import DecodedGrasp, decode_grasp
+from sgcli.grasp.decode import DecodedGrasp, decode_grasp, decode_grasps
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.targets import WorkGrid, head_inputs
 
@@ -55,4 +55,21 @@ class GraspPredictor:
         maps = self.maps(head_inputs(depth, heatmap, grid))
         return decode_grasp(
             maps["quality"], maps["angle"], maps["width"], grid, ck.bins, depth, fx, rng or self.rng
+        )
+
+    def grasps(
+        self,
+        depth: np.ndarray,
+        heatmap: np.ndarray,
+        fx: float | None,
+        rng: np.random.Generator | None = None,
+        k: int = 16,
+    ) -> list[DecodedGrasp]:
+        """Up to ``k`` ranked grasps of one frame (:func:`~sgcli.grasp.decode.decode_grasps`):
+        :meth:`grasp`'s first, then alternatives by decreasing Q_f."""
+        ck = self.checkpoint
+        grid = WorkGrid.for_frame(depth.shape[0], depth.shape[1], ck.preset.long_side)
+        maps = self.maps(head_inputs(depth, heatmap, grid))
+        return decode_grasps(
+            maps["quality"], maps["angle"], maps["width"], grid, ck.bins, depth, fx, rng or self.rng, k
         )

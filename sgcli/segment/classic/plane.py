@@ -2,7 +2,8 @@
 
 Valid depth pixels are back-projected with the intrinsics; a seeded RANSAC on
 a random subsample (``default_rng(seed)``) finds the plane with the most
-inliers, refined by least squares (SVD) on its inliers (:func:`fit_plane`). In
+inliers, refined by least squares (SVD) on its inliers
+(:func:`sgcli.geometry.camera.fit_plane`, shared with the robot pipeline). In
 a tabletop frame that is the table: the floor beyond it is farther and covers
 less of the image, objects are small. Without intrinsics the plane is fitted
 in ``(z (u - cx) / f, z (v - cy) / f, z)`` with a nominal focal length ``f``
@@ -21,6 +22,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from sgcli.geometry.camera import fit_plane
 from sgcli.segment.classic.config import ClassicConfig
 from sgcli.segment.classic.regions import kernel, odd
 
@@ -29,56 +31,6 @@ def nominal_intrinsics(height: int, width: int) -> np.ndarray:
     """A pinhole of focal length = the long side, centred: stands in for unknown intrinsics."""
     f = float(max(height, width))
     return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
-
-
-def fit_plane(
-    points: np.ndarray,
-    rng: np.random.Generator,
-    iterations: int,
-    inlier_m: float,
-    refine_iterations: int = 3,
-    score_points: int = 4000,
-) -> tuple[np.ndarray, float, float]:
-    """Robust plane ``n . X + d = 0`` through 3-D points, oriented toward the origin.
-
-    RANSAC: ``iterations`` planes through 3 random points, each scored by its
-    inliers (distance < ``inlier_m``) among the first ``score_points`` points
-    (pass a shuffled sample), the best refitted by least squares on its inliers.
-
-    Args:
-        points: (N, 3) float64 metres (camera frame), N >= 3.
-
-    Returns:
-        (unit normal (3,), offset d (m), inlier fraction of ``points``), with
-        ``d >= 0``: the signed distance ``n . X + d`` is positive on the camera's side.
-    """
-    points = np.asarray(points, np.float64)
-    n_points = len(points)
-    if n_points < 3:
-        raise ValueError("fit_plane needs at least 3 points")
-    idx = rng.integers(0, n_points, size=(iterations, 3))
-    p0, p1, p2 = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
-    normals = np.cross(p1 - p0, p2 - p0)
-    norms = np.linalg.norm(normals, axis=1)
-    ok = norms > 1e-12
-    normals = normals / np.maximum(norms, 1e-12)[:, None]
-    offsets = -np.einsum("ij,ij->i", normals, p0)
-    scoring = points[: min(score_points, n_points)]
-    counts = (np.abs(scoring @ normals.T + offsets[None]) < inlier_m).sum(axis=0)
-    counts[~ok] = -1
-    best = int(np.argmax(counts))
-    normal, offset = normals[best], float(offsets[best])
-    for _ in range(refine_iterations):
-        inliers = points[np.abs(points @ normal + offset) < inlier_m]
-        if len(inliers) < 3:
-            break
-        centroid = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centroid, full_matrices=False)[2][-1]
-        offset = -float(normal @ centroid)
-    if offset < 0:
-        normal, offset = -normal, -offset
-    fraction = float(np.mean(np.abs(points @ normal + offset) < inlier_m))
-    return normal, offset, fraction
 
 
 def plane_heights(
