@@ -8,6 +8,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from sgcli import Pipeline, SupportPicture, load_supports
@@ -243,26 +244,32 @@ def test_stroke_takes_the_next_best_mask_axis_grasp(tilted):
           f"opens {narrow.opening_m:.3f} m")  # fmt: skip
 
 
-def test_stroke_takes_the_next_best_heads_grasp(tilted):
-    from sgcli.grasp.decode import DecodedGrasp
+def test_stroke_takes_the_next_best_heads_grasp(tilted, tmp_path):
+    from sgcli.grasp.bins import Bins
+    from sgcli.grasp.checkpoint import HeadsCheckpoint
+    from sgcli.grasp.heads import get_preset
     from tests.geometry.test_approach import K
 
     rgb, depth, _, box = tilted
-
-    class Heads:  # the decoder's ranked list: a wide best grasp, then one that fits
-        def grasps(self, depth, heatmap, fx, rng, k):
-            return [
-                DecodedGrasp(np.array([45.0, 42.0, 0.0, 90.0, 45.0]), 0.9),
-                DecodedGrasp(np.array([45.0, 42.0, 0.3, 30.0, 15.0]), 0.7),
-            ]
-
-    pipeline = Pipeline()
-    pipeline.predictor = Heads()
-    result = pipeline.grasp(rgb, depth, K, [SupportPicture(rgb, box)])
-    assert result.found and result.grasp_source == "heads"
-    assert result.grasp_rank == 1 and result.quality == 0.7 and result.opening_m <= 0.08
-    assert result.grasp_px[3] == 30.0  # heads' widths are the width head's, not re-measured
-    assert result.skipped[0]["rank"] == 0 and result.skipped[0]["opening_m"] > 0.08
+    heads = tmp_path / "heads.pt"  # real (untrained) heads: the decoder's ranked grasps of their maps
+    torch.manual_seed(0)
+    checkpoint = HeadsCheckpoint(get_preset("cpu"), Bins(), "graspnet", "candidate")
+    checkpoint.state = {h: checkpoint.model(h).state_dict() for h in ("quality", "angle", "width")}
+    checkpoint.save(heads)  # fixed random weights: every Pipeline below loads the same heads
+    supports = [SupportPicture(rgb, box)]
+    none_fit = Pipeline(heads=heads, max_opening=1e-6).grasp(rgb, depth, K, supports)
+    assert not none_fit.found and "fits the gripper" in none_fit.reason
+    openings = [s["opening_m"] for s in none_fit.skipped]  # every ranked grasp, best first
+    assert len(openings) > 1
+    # a stroke that the best grasp exceeds but a later one fits: the first of those is taken
+    later = [i for i in range(1, len(openings)) if openings[i] < openings[0]]
+    assert later, openings
+    stroke = openings[later[0]]
+    result = Pipeline(heads=heads, max_opening=stroke).grasp(rgb, depth, K, supports)
+    expected = next(i for i, o in enumerate(openings) if o <= stroke)
+    assert result.found and result.grasp_source == "heads" and result.grasp_rank == expected > 0
+    assert result.opening_m == pytest.approx(openings[expected]) and result.opening_m <= stroke
+    assert all(s["opening_m"] > stroke for s in result.skipped)
 
 
 def test_decode_grasps_ranks_alternatives():

@@ -40,7 +40,7 @@ def train_heads_command(
     out: Annotated[Path | None, typer.Option(help="Checkpoint path (default: in the cache).")] = None,
     batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
-    loss_region: Annotated[str, typer.Option(help=f"Where the angle and width losses count: {' or '.join(LOSS_REGIONS)} (all: FSG-Net's, every pixel with class weights).")] = "graspable",
+    loss_region: Annotated[str, typer.Option(help=f"Where the angle and width losses count: {' or '.join(LOSS_REGIONS)} (all: FSG-Net's, every pixel with class weights; graspable: only where the decoder reads them).")] = "all",
     validation_fraction: Annotated[float, typer.Option(help="Share of the split's frames held out for the per-epoch figures and the best epoch.")] = 0.1,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,

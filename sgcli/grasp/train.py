@@ -176,7 +176,7 @@ def train_heads(
     *,
     bins: Bins,
     dataset_name: str,
-    loss_region: str = "graspable",
+    loss_region: str = "all",
     validation_fraction: float = 0.1,
     epoch_report: EpochReport | None = None,
 ) -> HeadsCheckpoint:

@@ -41,7 +41,7 @@ class TrainHeadsRequest:
     batch_size: int | None = None
     lr: float | None = None
     device: str = "cpu"
-    loss_region: str = "graspable"  # where the angle and width losses count (sgcli.grasp.train)
+    loss_region: str = "all"  # where the angle and width losses count (sgcli.grasp.train)
     validation_fraction: float = 0.1  # of the split's frames, held out for the per-epoch figures
 
     @property

@@ -36,11 +36,17 @@ def decode_one(rle: dict) -> np.ndarray:
     return mask_utils.decode(rle).astype(bool)
 
 
+#: pycocotools 2.0.x ``area`` overflows on 256 or more RLEs under numpy 2 (a uint8 count)
+_AREA_CHUNK = 255
+
+
 def area(rles: list[dict]) -> np.ndarray:
-    """Pixel count of each mask, (N,) int64."""
+    """Pixel count of each mask, (N,) int64 (any N: pycocotools is called 255 masks at a time)."""
+    rles = list(rles)
     if not rles:
         return np.zeros(0, np.int64)
-    return np.asarray(mask_utils.area(list(rles)), dtype=np.int64)
+    parts = [mask_utils.area(rles[i : i + _AREA_CHUNK]) for i in range(0, len(rles), _AREA_CHUNK)]
+    return np.concatenate([np.asarray(p, dtype=np.int64).reshape(-1) for p in parts])
 
 
 def bbox(rles: list[dict]) -> np.ndarray:

@@ -22,7 +22,9 @@ def invoke(*args):
 
 def untrained_heads(path, dataset: str, width_range) -> None:
     """Randomly initialised heads: enough for evaluate to store a grasp per episode."""
-    HeadsCheckpoint(get_preset("cpu"), Bins.for_widths(width_range), dataset, "candidate").save(path)
+    checkpoint = HeadsCheckpoint(get_preset("cpu"), Bins.for_widths(width_range), dataset, "candidate")
+    checkpoint.state = {h: checkpoint.model(h).state_dict() for h in ("quality", "angle", "width")}
+    checkpoint.save(path)
 
 
 def test_show_finds_evaluates_rows_for_ocid_same_image(tmp_path):
