@@ -107,7 +107,9 @@ def test_layout_dtypes_and_shapes(small):
             rects, scores, ids = rectangles.from_graspnet(rect)
             assert set(ids.tolist()) == set(objects)  # every visible object has grasps
             counts = np.bincount(ids, minlength=max(objects) + 1)[objects]
-            assert counts.min() >= 10 and counts.max() <= 300
+            # A tall, wide box seen obliquely keeps few grasps: its jaws must clear the
+            # silhouette (walls and top included) within max_opening (test_jaws_clear_...).
+            assert np.median(counts) >= 10 and counts.max() <= 300
             cx, cy = np.rint(rects[:, 0]).astype(int), np.rint(rects[:, 1]).astype(int)
             assert np.all((cx >= 0) & (cx < W) & (cy >= 0) & (cy < H))
             assert np.array_equal(label[cy, cx], ids + 1)  # grasp centres lie on their object
@@ -237,6 +239,83 @@ def test_frames_rearrange_the_same_objects(small):
                 )
 
 
+def _own_run(mask: np.ndarray, centre: np.ndarray, u: np.ndarray, reach: float) -> float:
+    """Pixels from ``centre`` along ``u`` to the first sample off ``mask`` (0.25 px steps)."""
+    H, W = mask.shape
+    for t in np.arange(0.0, reach, 0.25):
+        x, y = np.rint(centre + t * u).astype(int)
+        if not (0 <= x < W and 0 <= y < H and mask[y, x]):
+            return float(t)
+    return float(reach)
+
+
+def test_jaws_clear_their_object(small):
+    """Jaw ends lie beside the object's silhouette, not on its pixels (issue 11, item 6).
+
+    Before the jaw clearance, about 60 % of the grasps had a jaw end on their own
+    object: the opening was the footprint's extent, while a tilted camera sees tall
+    objects' walls and tops reach beyond it.
+    """
+    root = small[0]
+    grasps = on_own = on_other = spanning = 0
+    for scene in range(SMALL.scenes):
+        for f in range(SMALL.frames):
+            fr = read_frame(root, scene, f)
+            label = fr["label"]
+            H, W = label.shape
+            rects, _, oids = rectangles.from_graspnet(fr["rect"])
+            for (x, y, theta, w, _h), oid in zip(rects.astype(np.float64), oids):
+                own = label == oid + 1
+                u = np.array([np.cos(theta), -np.sin(theta)])
+                centre = np.array([x, y])
+                grasps += 1
+                hit_own = hit_other = False
+                for side in (1.0, -1.0):
+                    jx, jy = np.rint(centre + side * w / 2 * u).astype(int)
+                    if 0 <= jx < W and 0 <= jy < H:
+                        hit_own |= bool(own[jy, jx])
+                        hit_other |= label[jy, jx] not in (0, oid + 1)
+                on_own += hit_own
+                on_other += hit_other
+                # the opening exceeds the silhouette's extent along the closing direction
+                runs = [_own_run(own, centre, side * u, w) for side in (1.0, -1.0)]
+                spanning += w / 2 > max(runs)
+    assert grasps > 500
+    assert on_own <= 0.02 * grasps, (on_own, grasps)
+    assert on_other <= 0.02 * grasps, (on_other, grasps)
+    assert spanning >= 0.97 * grasps, (spanning, grasps)
+
+
+def test_jaw_clearance_only_widens_grasps(tmp_path):
+    """More clearance: the same images and labels, grasps wider with the same centre, angle, score."""
+    base = {"scenes": 2, "frames": 1, "classes": 6, "width": 160, "height": 120, "seed": 5}
+    a = arrays(
+        Path(generate_synthetic(tmp_path / "a", SynthConfig(**base, jaw_clearance_m=0.0)).root)
+    )
+    b = arrays(
+        Path(generate_synthetic(tmp_path / "b", SynthConfig(**base, jaw_clearance_m=0.01)).root)
+    )
+    assert a.keys() == b.keys()
+    compared = wider = 0
+    for key in a:
+        if "/rect/" not in key:
+            assert np.array_equal(a[key], b[key]), key
+            continue
+        ra, sa, ia = rectangles.from_graspnet(a[key])
+        rb, sb, ib = rectangles.from_graspnet(b[key])
+        index = {
+            (*np.round(r[:2], 3), round(float(s), 5), int(i)): r for r, s, i in zip(ra, sa, ia)
+        }
+        assert 0 < len(rb) <= len(ra)  # wider grasps may exceed max_opening: dropped
+        for r, s, i in zip(rb, sb, ib):
+            old = index[(*np.round(r[:2], 3), round(float(s), 5), int(i))]
+            assert abs(r[2] - old[2]) < 1e-4 or abs(abs(r[2] - old[2]) - np.pi) < 1e-4
+            assert r[3] >= old[3] - 1e-4 and np.isclose(r[4] / r[3], SMALL.jaw_ratio)
+            wider += r[3] > old[3] + 0.5  # px; where the footprint + grasp_margin ruled, equal
+            compared += 1
+    assert compared > 50 and wider > 0.8 * compared
+
+
 def test_instances_vary_less_than_classes(small):
     """Mean colour of each (class, scene) instance: tinted per scene, classes further apart."""
     root, _, _ = small
@@ -277,6 +356,8 @@ def test_parse_size():
         ({"frames": 0}, "--frames"),
         ({"width": 32}, "--size"),
         ({"classes": 40, "scenes": 4}, "--scenes >= "),
+        ({"jaw_clearance_m": -0.001}, "jaw_clearance_m"),
+        ({"jaw_clearance_m": 0.03}, "jaw_clearance_m"),
     ],
 )
 def test_bad_config(tmp_path, changes, match):

@@ -36,8 +36,10 @@ What a frame shows, and why:
   visible objects, their poses, the intrinsics and ``factor_depth`` 1000;
   ``rect`` antipodal planar grasps across each object's footprint (across the
   short axis of elongated shapes, through the centre of round ones, across the
-  wall of a ring), scored higher near the centre and kept only where their
-  centre pixel is on the object's visible label.
+  wall of a ring), scored higher near the centre, opened until both jaws clear
+  the object's silhouette as the camera sees it plus ``jaw_clearance_m`` on
+  each side, and kept only where their centre pixel is on the object's visible
+  label, the opening fits ``max_opening`` and no jaw lands on another object.
 - **Splits.** Train classes appear in the first half of the scenes; the test
   scenes mix train ("seen"), "similar" (a train class's shape in another colour
   and texture) and "novel" (a shape family no train class has) classes, each in

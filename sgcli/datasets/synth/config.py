@@ -24,7 +24,15 @@ CLASSES, LAYOUT, SCENE, FRAME = 1, 2, 3, 4
 
 @dataclass(frozen=True)
 class SynthConfig:
-    """What to generate. Lengths in metres, angles in degrees."""
+    """What to generate. Lengths in metres, angles in degrees.
+
+    Grasp openings: a grasp's opening is the wider of the object's footprint
+    extent across it + ``grasp_margin`` and the span at which both jaws clear
+    the object's outline *as the camera sees it* (a tall object's side wall
+    and top reach past its footprint in the image), plus ``jaw_clearance_m``
+    on each side, so no jaw end lies on the object's own pixels. Grasps wider
+    than ``max_opening`` are dropped.
+    """
 
     scenes: int = 4
     frames: int = 4
@@ -46,6 +54,7 @@ class SynthConfig:
     depth_holes: int = 4  # most random invalid depth blobs per frame
     rgb_noise: float = 2.0  # RGB sensor noise std, 8-bit levels
     grasp_margin: float = 0.01  # added to the object's extent across a grasp
+    jaw_clearance_m: float = 0.005  # gap between each jaw and the object's seen outline
     max_opening: float = 0.10  # widest gripper opening; wider grasps are dropped
     jaw_ratio: float = 0.5  # jaw size h as a fraction of the opening width w
 
@@ -107,6 +116,11 @@ def validate(config: SynthConfig) -> None:
         raise ConfigError("depth_noise_mm, rgb_noise and depth_holes must be >= 0")
     if config.grasp_margin < 0 or config.max_opening <= 0 or config.jaw_ratio <= 0:
         raise ConfigError("grasp_margin must be >= 0, max_opening and jaw_ratio > 0")
+    if not 0.0 <= config.jaw_clearance_m <= config.max_opening / 4:
+        raise ConfigError(
+            "jaw_clearance_m must be in [0, max_opening / 4] (a gap on each side of the "
+            f"object); got {config.jaw_clearance_m}"
+        )
 
 
 def intrinsics(width: int, height: int) -> np.ndarray:
