@@ -22,7 +22,7 @@ from sgcli.cli.options import (
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.grasp.heads import HEADS, PRESETS
-from sgcli.grasp.train import HEATMAP_SOURCES, LOSS_REGIONS
+from sgcli.grasp.train import HEATMAP_SOURCES, KEEP, LOSS_REGIONS
 from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
 
 
@@ -41,6 +41,7 @@ def train_heads_command(
     batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
     loss_region: Annotated[str, typer.Option(help=f"Where the angle and width losses count: {' or '.join(LOSS_REGIONS)} (all: FSG-Net's, every pixel with class weights; graspable: only where the decoder reads them).")] = "all",
+    keep: Annotated[str, typer.Option(help=f"Whose weights each head keeps: {' or '.join(KEEP)} (best: the best epoch on the held-out frames).")] = "last",
     validation_fraction: Annotated[float, typer.Option(help="Share of the split's frames held out for the per-epoch figures and the best epoch.")] = 0.1,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,
@@ -55,7 +56,7 @@ def train_heads_command(
     chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
     request = TrainHeadsRequest(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
-        embedder, out, batch_size, lr, device, loss_region, validation_fraction,
+        embedder, out, batch_size, lr, device, loss_region, validation_fraction, keep,
     )  # fmt: skip
     with progress_bar("train") as bar:
         # One bar over every head and epoch (a resumed run starts part-way along it).
@@ -76,7 +77,7 @@ def train_heads_command(
         losses = checkpoint.losses.get(head, [])
         trend = f"{losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch run"
         best = checkpoint.best_epoch.get(head)
-        console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, kept epoch {best}")
+        console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, best held-out epoch {best}")
     console.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}")
     if checkpoint.warning():
         err_console.print(f"warning: {checkpoint.warning()}", highlight=False, soft_wrap=True)

@@ -44,6 +44,8 @@ TrainProgress = Callable[[str, int, int, int, float], None]
 EpochReport = Callable[[str, int, dict, "str | None"], None]
 #: where the angle and width losses count; see :func:`train_heads`
 LOSS_REGIONS = ("graspable", "all")
+#: which epoch's weights a head keeps: the last, or the best on the held-out frames
+KEEP = ("last", "best")
 
 
 def split_held_out(samples: list[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
@@ -178,6 +180,7 @@ def train_heads(
     dataset_name: str,
     loss_region: str = "all",
     validation_fraction: float = 0.1,
+    keep: str = "last",
     epoch_report: EpochReport | None = None,
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
@@ -187,8 +190,9 @@ def train_heads(
     where the angle and width losses count (``graspable``: the target's graspable pixels, the
     only ones the decoder reads; ``all``: every pixel with FSG-Net's class weights). A seeded
     ``validation_fraction`` of the frames is held out; after every epoch the head's figures on
-    them are recorded (``sgcli.grasp.validation``), the best epoch's weights are kept as the
-    head's, and a head that collapsed is marked in ``checkpoint.collapsed``.
+    them are recorded (``sgcli.grasp.validation``) with the best epoch; ``keep`` says whose
+    weights the head keeps (``last``, the default: a held-out set of a few frames picks a noisy
+    best; ``best``), and a kept head that collapsed is marked in ``checkpoint.collapsed``.
     """
     preset = get_preset(preset_name)
     unknown = set(heads) - set(HEADS)
@@ -209,6 +213,8 @@ def train_heads(
             raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
     else:
         checkpoint = HeadsCheckpoint(preset, bins, dataset_name, heatmap)
+    if keep not in KEEP:
+        raise ConfigError(f"unknown --keep {keep!r}; choose {' or '.join(KEEP)}")
     if loss_region not in LOSS_REGIONS:
         raise ConfigError(f"unknown loss region {loss_region!r}; choose {' or '.join(LOSS_REGIONS)}")
     if checkpoint.epochs and checkpoint.loss_region != loss_region:
@@ -275,7 +281,8 @@ def train_heads(
             best = checkpoint.best_epoch.get(head)
             if best is None or score_of(head, figures) > score_of(head, history[best - 1]):
                 checkpoint.best_epoch[head] = epoch + 1
-                checkpoint.state[head] = state
+            if keep == "last" or checkpoint.best_epoch[head] == epoch + 1:
+                checkpoint.state[head] = state  # the weights the checkpoint's users get
                 if collapse is None:
                     checkpoint.collapsed.pop(head, None)
                 else:

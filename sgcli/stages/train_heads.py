@@ -43,6 +43,7 @@ class TrainHeadsRequest:
     device: str = "cpu"
     loss_region: str = "all"  # where the angle and width losses count (sgcli.grasp.train)
     validation_fraction: float = 0.1  # of the split's frames, held out for the per-epoch figures
+    keep: str = "last"  # whose weights each head keeps: the last epoch's or the best held-out one's
 
     @property
     def run(self) -> RunLayout:
@@ -86,7 +87,7 @@ def run_train_heads(
             dataset, samples, candidates, out, request.preset, request.epochs, request.heads,
             request.heatmap, request.device, request.seed, request.batch_size, request.lr, progress,
             bins=Bins.for_widths(dataset.grasp_width_range), dataset_name=dataset.name,
-            loss_region=request.loss_region, validation_fraction=request.validation_fraction,
+            loss_region=request.loss_region, validation_fraction=request.validation_fraction, keep=request.keep,
             epoch_report=epoch_report,
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)
