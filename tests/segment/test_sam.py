@@ -532,3 +532,18 @@ def test_unknown_model_and_device():
         with pytest.raises(ConfigError, match="finds no CUDA device; pass --device cpu") as info:
             load_sam("vit_h", "missing.pth", "cuda")
         one_line_error(info)
+
+
+def test_more_than_255_masks_in_a_frame(sam):
+    # A dense grid with every filter relaxed: hundreds of masks in one frame (pycocotools' area
+    # overflows past 255 RLEs under numpy 2; the proposals and the candidate filter must not).
+    from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
+
+    settings = dict(points_per_side=24, pred_iou_thresh=0.0, stability_score_thresh=0.0, box_nms_thresh=1.0)
+    proposals = SamSegmentator(SamConfig(None, **settings), model=sam).propose(frame_of(scene()))
+    assert len(proposals) > 300
+    from sgcli.structures import rle
+
+    np.testing.assert_array_equal(proposals.areas, rle.decode(proposals.rles).sum(axis=(1, 2)))
+    result = filter_candidates(proposals, FilterConfig(enabled=False))
+    assert len(np.asarray(result.keep)) > 0

@@ -201,3 +201,26 @@ def test_verify_finds_corruption(setup, tmp_path):
         f["masks/area"][0] += 1
     problems = verify_candidates(summary.path)
     assert problems and "areas differ" in problems[0]
+
+
+def test_more_than_255_masks_in_a_frame(setup, tmp_path):
+    # pycocotools' area overflows on 256+ RLEs under numpy 2: propose and verify must not.
+    dataset, _ = setup
+    refs = dataset.frame_refs()[:2]
+    results = []
+    for ref in refs:
+        frame = dataset.load(ref.key)
+        for i in range(320):
+            mask = np.zeros(frame.instances.shape, bool)
+            y, x = (7 * i) % (mask.shape[0] - 12), (13 * i) % (mask.shape[1] - 12)
+            mask[y : y + 4 + i % 8, x : x + 4 + i % 5] = True
+            results.append({"image_id": ref.key, "segmentation": rle_utils.to_json(rle_utils.encode(mask)[0]), "score": 0.5})
+    predictions = tmp_path / "many.json"
+    predictions.write_text(json.dumps(results))
+    summary = run_propose(
+        ProposeRequest(dataset, CocoJsonSegmentator(predictions, dataset), FilterConfig(enabled=False), tmp_path, limit=2)
+    )
+    assert summary.candidates == 640
+    with CandidateStore(summary.path) as store:
+        assert store.rows_of(refs[0].key).stop - store.rows_of(refs[0].key).start == 320
+    assert verify_candidates(summary.path) == []
