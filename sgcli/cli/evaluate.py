@@ -24,7 +24,7 @@ from sgcli.cli.options import (
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.report import write_report
-from sgcli.report.tables import metrics_table
+from sgcli.report.tables import terminal_tables
 from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
 
 
@@ -80,8 +80,8 @@ def evaluate(
     with progress_bar("evaluate") as progress:
         runs, results_json = run_evaluate(request, progress)
     title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"
-    table = metrics_table([r.to_json() for r in runs], title).to_rich()
-    console.print(table)
+    for table in terminal_tables([r.to_json() for r in runs], title):
+        console.print(table.to_rich())
     console.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)")
     if report is not None:
         with progress_bar("report") as progress:

@@ -135,15 +135,28 @@ def run_name(run: Mapping) -> str:
     return f"{run['split']}{fold}, {run['shots']}-shot"
 
 
+GRASP_KEYS = frozenset(k for k, _ in METRICS if k.startswith("a_sem"))
+
+
+def terminal_tables(runs: Sequence[Mapping], title: str) -> list[Table]:
+    """The metrics as they fit a terminal: segmentation and grasping in two tables when there
+    are grasps (each narrow enough for 80 columns), else one."""
+    segmentation = metrics_table(runs, title, only=lambda k: k not in GRASP_KEYS)
+    if not any(r.get("a_sem") is not None for r in runs):
+        return [segmentation]
+    grasping = metrics_table(runs, f"{title}: grasps (heads, mask-axis rule, oracle)", only=GRASP_KEYS.__contains__)
+    return [segmentation, grasping]
+
+
 def metrics_table(
-    runs: Sequence[Mapping], title: str, with_seconds: bool = False, run_names: bool = False
+    runs: Sequence[Mapping], title: str, with_seconds: bool = False, run_names: bool = False, only=None
 ) -> Table:
     """One row per run (fold, shots, episodes, metrics), then the mean over folds per shot count
     when several folds were evaluated. ``run_names``: one ``run`` column (:func:`run_name`)
-    instead of fold and shots."""
+    instead of fold and shots; ``only``: a test on the metric keys to show."""
     folds = {r.get("fold") for r in runs}
     means = mean_over_folds(runs) if len(folds) > 1 else {}
-    shown = _shown(runs, means)
+    shown = [(k, label) for k, label in _shown(runs, means) if only is None or only(k)]
     labels = ["run"] if run_names else ["fold", "shots"]
     columns = labels + ["episodes"] + [label for _, label in shown]
     table = Table(title, columns + (["seconds"] if with_seconds else []), left=1)
