@@ -76,4 +76,4 @@ def warn_collapsed(heads_path: Path) -> None:
 
     message = HeadsCheckpoint.load(heads_path).warning()
     if message:
-        err_console.print(f"warning: {heads_path}: {message}", highlight=False, soft_wrap=True)
+        err_console.print(f"warning: {heads_path}: {message}", highlight=False, soft_wrap=True, markup=False)

@@ -69,7 +69,7 @@ def train_heads_command(
         def epoch_report(head, epoch, figures, collapse):
             shown = ", ".join(f"{k} {v:.3f}" for k, v in figures.items())
             note = f" [collapsed: {collapse}]" if collapse else ""
-            console.print(f"{head:8s} epoch {epoch + 1}/{epochs}: held out {shown}{note}", highlight=False)
+            console.print(f"{head:8s} epoch {epoch + 1}/{epochs}: held out {shown}{note}", highlight=False, markup=False)
 
         summary = run_train_heads(request, progress, epoch_report)
     checkpoint = summary.checkpoint
@@ -80,4 +80,4 @@ def train_heads_command(
         console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, best held-out epoch {best}")
     console.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}")
     if checkpoint.warning():
-        err_console.print(f"warning: {checkpoint.warning()}", highlight=False, soft_wrap=True)
+        err_console.print(f"warning: {checkpoint.warning()}", highlight=False, soft_wrap=True, markup=False)

@@ -24,6 +24,7 @@ def untrained_heads(path, dataset: str, width_range) -> None:
     """Randomly initialised heads: enough for evaluate to store a grasp per episode."""
     checkpoint = HeadsCheckpoint(get_preset("cpu"), Bins.for_widths(width_range), dataset, "candidate")
     checkpoint.state = {h: checkpoint.model(h).state_dict() for h in ("quality", "angle", "width")}
+    checkpoint.collapsed = {"angle": "one class (9) on every graspable pixel"}  # as train-heads marks it
     checkpoint.save(path)
 
 
@@ -38,6 +39,7 @@ def test_show_finds_evaluates_rows_for_ocid_same_image(tmp_path):
     untrained_heads(heads, "ocid", (90.0, "px"))
     result = invoke("evaluate", "ocid", *common, "--split", "object", "--heads", heads)
     assert result.exit_code == 0, result.output
+    assert "collapsed head(s) (angle: one class (9)" in " ".join(result.output.split())  # warned
     rows_file = cache / "ocid" / "classic+handcrafted" / "results" / "episodes-object-1shot-s0-same-image+heads-cpu.jsonl"
     first = json.loads(rows_file.read_text().splitlines()[0])
     assert "a_sem" in first
