@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import console, progress_bar, warn_collapsed
+from sgcli.cli._console import console, err_console, progress_bar, warn_collapsed
 from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
@@ -46,7 +46,8 @@ def evaluate(
     embedder: EmbedderOpt = "handcrafted",
     support_mode: SupportModeOpt = None,
     finetune_steps: Annotated[int, typer.Option(help="Evaluate the episodes `score --finetune-steps N` wrote (0: the cached-embedding ones).")] = 0,
-    iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons) or raster (GG-CNN's pixel counting).")] = "exact",
+    iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons), raster (GG-CNN's pixel counting, unclipped as GG-CNN) or raster-clip (pixels clipped to the frame).")] = "exact",
+    miou_classes: Annotated[str, typer.Option(help="mIoU over all the split's classes, one without episode scoring 0 (PFENet), or over the classes seen.")] = "all",
     out: Annotated[Path | None, typer.Option("--out", "--output", help="Results folder (default: results/ beside the episodes in the cache).", show_default=False)] = None,
     report: Annotated[Path | None, typer.Option(help="Also write an HTML report here: metrics, per-class charts, pictures of sampled and worst episodes.")] = None,
     device: DeviceOpt = "cpu",
@@ -58,8 +59,10 @@ def evaluate(
     debug: DebugOpt = False,
 ) -> None:
     """mIoU, FB-IoU, COCO AP / AP50 / AR1, A_sem and A_semGR of scored episodes."""
-    if iou_mode not in ("exact", "raster"):
-        raise ConfigError(f"--iou-mode {iou_mode!r}: choose exact or raster")
+    if iou_mode not in ("exact", "raster", "raster-clip"):
+        raise ConfigError(f"--iou-mode {iou_mode!r}: choose exact, raster or raster-clip")
+    if miou_classes not in ("all", "seen"):
+        raise ConfigError(f"--miou-classes {miou_classes!r}: choose all or seen")
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
     n_folds = reader.folded_splits.get(split)
     if fold == "all":
@@ -73,12 +76,15 @@ def evaluate(
     shot_list = parse_ints(shots, "shots")
     request = EvaluateRequest(
         reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
-        heads, out, iou_mode, device, support_mode, finetune_steps,
+        heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes,
     )  # fmt: skip
     if heads is not None:
         warn_collapsed(heads)
     with progress_bar("evaluate") as progress:
         runs, results_json = run_evaluate(request, progress)
+    for r in runs:
+        for w in r.extra["warnings"]:
+            err_console.print(f"warning: {r.split} fold {r.fold}, {r.shots}-shot: {w}", highlight=False, soft_wrap=True)
     title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"
     table = metrics_table([r.to_json() for r in runs], title).to_rich()
     console.print(table)

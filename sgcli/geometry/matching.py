@@ -4,6 +4,13 @@
   A_semGR: IoU > 0.25 (exact, :mod:`sgcli.geometry.exact_iou`, or GG-CNN's
   raster, :mod:`sgcli.geometry.raster`) and angle difference < 30 degrees
   modulo 180 degrees.
+
+The raster modes (:data:`IOU_MODES`): ``"raster"`` is GG-CNN's
+``GraspRectangle.iou``, which rasterises both polygons without a ``shape``:
+pixels beyond the frame's far edges count (only negative rows and columns
+are dropped, by ``skimage.draw.polygon`` itself), so the ``shape`` a caller
+passes is not used. ``"raster-clip"`` clips both polygons to ``shape`` (the
+frame), which changes the decision on some pairs crossing the frame border.
 - :func:`points_in_rects`, :func:`point_in_any`: A_sem (the predicted centre
   inside a ground-truth rectangle, boundary included).
 
@@ -27,6 +34,9 @@ from sgcli.geometry.raster import raster_iou
 #: Margin of the strict decisions (IoU > threshold, angle < threshold) and of
 #: the boundary-inclusive containment tests, against floating-point rounding.
 DECISION_EPS = 1e-9
+
+#: The IoU modes of :func:`grasp_matches` (``evaluate --iou-mode``).
+IOU_MODES = ("exact", "raster", "raster-clip")
 
 
 # --------------------------------------------------------------------------------------
@@ -64,17 +74,18 @@ def grasp_matches(
         gt: (N, 5) ground-truth rectangles.
         iou_threshold: IoU to exceed.
         angle_threshold: angle difference in radians to stay below.
-        mode: ``"exact"`` (polygon IoU, the default) or ``"raster"`` (GG-CNN's
-            pixel counting, :func:`raster_iou`).
-        shape: ``(H, W)`` for the raster mode (None: GG-CNN's unclipped canvas).
+        mode: ``"exact"`` (polygon IoU, the default), ``"raster"`` (GG-CNN's
+            pixel counting, :func:`raster_iou`, unclipped as GG-CNN's) or
+            ``"raster-clip"`` (the same, clipped to ``shape``).
+        shape: ``(H, W)`` of the frame: used by ``"raster-clip"`` only.
 
     Returns:
         (N,) bool.
     """
     pred = _as_rect(pred, "pred")
     gt = _as_rects(gt, "gt")
-    if mode not in ("exact", "raster"):
-        raise ValueError(f"grasp_matches: mode must be 'exact' or 'raster', got {mode!r}")
+    if mode not in IOU_MODES:
+        raise ValueError(f"grasp_matches: mode must be one of {IOU_MODES}, got {mode!r}")
     with np.errstate(invalid="ignore"):
         close = angle_difference(pred[2], gt[:, 2]) < angle_threshold - DECISION_EPS
     out = np.zeros(len(gt), dtype=bool)
@@ -84,7 +95,7 @@ def grasp_matches(
     if mode == "exact":
         iou = rect_iou(pred, gt[idx])
     else:
-        iou = raster_iou(pred, gt[idx], shape)
+        iou = raster_iou(pred, gt[idx], shape if mode == "raster-clip" else None)
     with np.errstate(invalid="ignore"):
         out[idx] = iou > iou_threshold + DECISION_EPS
     return out

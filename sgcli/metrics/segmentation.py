@@ -6,11 +6,19 @@ all of its episodes; IoU_c = sum(I) / sum(U); mIoU is the mean over the
 classes. This is not the mean of per-episode IoUs, which weighs small objects
 and empty predictions differently. FB-IoU is the mean of the accumulated
 foreground and background IoUs (over all episodes, not per class).
+
+Which classes the mean runs over: PFENet's test loop divides the summed
+per-class IoUs by every class of the fold, so a fold class that no episode
+sampled scores 0. ``miou(classes)`` does the same (the classes given plus any
+seen); ``miou()`` without classes averages over the classes seen (sgcli's
+earlier rule, ``evaluate --miou-classes seen``). :meth:`IoUAccumulator.absent`
+names the classes such a mean scores 0.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,8 +65,16 @@ class IoUAccumulator:
     def class_iou(self) -> dict[int, float]:
         return {c: self.intersection[c] / self.union[c] if self.union[c] else 1.0 for c in sorted(self.union)}
 
-    def miou(self) -> float:
+    def absent(self, classes: Iterable[int]) -> list[int]:
+        """The classes of ``classes`` that no episode added (sorted)."""
+        return sorted({int(c) for c in classes} - set(self.union))
+
+    def miou(self, classes: Iterable[int] | None = None) -> float:
+        """Mean class IoU: over the classes seen (None), or over ``classes`` plus
+        the classes seen, an absent class scoring 0 (PFENet's rule)."""
         ious = list(self.class_iou().values())
+        if classes is not None:
+            ious += [0.0] * len(self.absent(classes))
         return float(np.mean(ious)) if ious else float("nan")
 
     def fb_iou(self) -> float:

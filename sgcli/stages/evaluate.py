@@ -34,7 +34,7 @@ from sgcli.grasp.predict import GraspPredictor
 from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator
-from sgcli.report.tables import markdown_report, mean_over_folds
+from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_write_text
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
@@ -64,6 +64,7 @@ class EvaluateRequest:
     device: str = "cpu"
     support_mode: str | None = None  # None: the split's protocol
     finetune_steps: int = 0  # evaluate the episodes `score --finetune-steps N` wrote
+    miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
 
     @property
     def run(self) -> RunLayout:
@@ -137,6 +138,7 @@ def evaluate_run(
     embeddings: EmbeddingStore | None = None,
     index=None,
     progress: Progress | None = None,
+    miou_classes: str = "all",
 ) -> tuple[RunMetrics, list[dict]]:
     """Metrics and per-episode rows of one episodes file."""
     start = time.perf_counter()
@@ -198,12 +200,18 @@ def evaluate_run(
     gt_path, dt_path = coco.write(coco_folder)
     ap = coco_metrics(gt_path, dt_path)
     fold = int(results.attrs.get("fold", -1))
+    if miou_classes not in ("all", "seen"):
+        raise ValueError(f"miou_classes must be 'all' or 'seen', got {miou_classes!r}")
+    classes = None  # "all": the fold's classes, an absent one scoring 0 (PFENet); "seen": those seen
+    if miou_classes == "all":
+        classes = dataset.split_spec(str(results.attrs.get("split")), None if fold < 0 else fold).classes
+    absent = ious.absent(classes or ())
     metrics = RunMetrics(
         split=str(results.attrs.get("split")),
         fold=None if fold < 0 else fold,
         shots=int(results.attrs.get("shots")),
         episodes=len(results.episodes),
-        miou=ious.miou(),
+        miou=ious.miou(classes),
         fb_iou=ious.fb_iou(),
         class_iou=ious.class_iou(),
         ap=ap["AP"],
@@ -217,6 +225,8 @@ def evaluate_run(
         a_sem_gr_oracle=oracle.a_sem_gr() if heads is not None else None,
         extra={"support_mode": str(results.attrs.get("support_mode", "")), "coco_gt": str(gt_path), "coco_results": str(dt_path)},
     )
+    metrics.extra["absent_classes"] = absent
+    metrics.extra["warnings"] = [_absent_warning(dataset, absent)] if absent else []
     threshold = float(results.attrs.get("threshold", math.nan))
     if math.isfinite(threshold) and embeddings is not None and index is not None:
         negatives = negative_episodes(results.episodes, index, seed)
@@ -258,6 +268,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                 metrics, rows = evaluate_run(
                     dataset, results, candidates, heads, run.coco(key.episodes, request.out),
                     request.iou_mode, request.device, request.seed, embeddings, index, progress,
+                    request.miou_classes,
                 )  # fmt: skip
                 rows_path = run.episode_rows(key, request.out)
                 atomic_write_text(rows_path, "".join(json.dumps(r) + "\n" for r in rows))
@@ -278,6 +289,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "support_mode": request.mode,
         "finetune_steps": request.finetune_steps,
         "iou_mode": request.iou_mode,
+        "miou_classes": request.miou_classes,
         "heads": None if request.heads is None else str(request.heads),
         "heads_preset": None if heads is None else heads.preset.to_json(),
         "heads_collapsed": None if heads is None else heads.collapsed,
@@ -288,11 +300,18 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         else {"dataset": heads.dataset, "heatmap": heads.heatmap, "epochs": heads.epochs, "bins": heads.bins.to_json()},
     }
     run_rows = [r.to_json() for r in runs]
-    summary = {"config": config, "runs": run_rows, "mean_over_folds": mean_over_folds(run_rows)}
+    warnings = [f"{run_name(r)}: {w}" for r in run_rows for w in r["extra"]["warnings"]]
+    summary = {"config": config, "runs": run_rows, "mean_over_folds": mean_over_folds(run_rows), "warnings": warnings}
     json_path, md_path = request.results_paths()
     atomic_write_text(json_path, json.dumps(summary, indent=2))
     atomic_write_text(md_path, markdown_report(dataset.name, request.split, run_rows, config))
     return runs, json_path
+
+
+def _absent_warning(dataset: Dataset, absent: list[int]) -> str:
+    names = dataset.class_names()
+    listed = ", ".join(f"{c} ({names[c]})" if c in names else str(c) for c in absent)
+    return f"no episode for class(es) {listed} of the split: each scores 0 in mIoU (PFENet's rule)"
 
 
 def _stored_config(path: Path) -> dict:

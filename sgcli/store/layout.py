@@ -15,11 +15,11 @@ the support mode appears when it is not ``other-image`` and the fine-tuning
 steps when there are any, so the names of earlier caches stay valid. The
 results folder of ``evaluate`` holds, per episodes file and evaluation
 settings (heads, IoU mode), an *evaluation tag*
-``<episodes tag>[+<heads stem>][+raster]``:
+``<episodes tag>[+<heads stem>][+raster|+raster-clip]``:
 
     results/episodes-<evaluation tag>.jsonl    per-episode rows
     results/coco-<episodes tag>/coco_gt.json, coco_results.json
-    results/results-<split>[-same-image][-ft<N>]-s<seed>[+<heads stem>][+raster].json / .md
+    results/results-<split>[-same-image][-ft<N>]-s<seed>[+<heads stem>][+raster|+raster-clip].json / .md
 
 and an HTML report goes where the user says. Optional parts are left out at
 their defaults so that ``make demo``'s files keep short names. Split names
@@ -106,6 +106,10 @@ class EpisodesKey:
         )
 
 
+#: ``evaluate``'s IoU modes other than the default ``exact`` (``sgcli.geometry.matching.IOU_MODES``).
+_RASTER_MODES = ("raster", "raster-clip")
+
+
 @dataclass(frozen=True)
 class EvaluationKey:
     """An episodes file evaluated with given heads (their file's stem, or None) and IoU mode."""
@@ -117,8 +121,8 @@ class EvaluationKey:
     def __post_init__(self) -> None:
         if self.heads is not None:
             check_component("heads", self.heads)
-        if self.iou_mode not in ("exact", "raster"):
-            raise ConfigError(f"IoU mode {self.iou_mode!r}: choose exact or raster")
+        if self.iou_mode not in ("exact", *_RASTER_MODES):
+            raise ConfigError(f"IoU mode {self.iou_mode!r}: choose exact, raster or raster-clip")
 
     @property
     def suffix(self) -> str:
@@ -133,10 +137,10 @@ class EvaluationKey:
     def parse_tag(cls, tag: str) -> EvaluationKey:
         episodes, *rest = tag.split("+")
         iou_mode = "exact"
-        if rest and rest[-1] == "raster":
+        if rest and rest[-1] in _RASTER_MODES:
             iou_mode = rest.pop()
         if len(rest) > 1:
-            raise SgcliError(f"{tag!r}: not an evaluation tag (<episodes tag>[+<heads>][+raster])")
+            raise SgcliError(f"{tag!r}: not an evaluation tag (<episodes tag>[+<heads>][+raster[-clip]])")
         return cls(EpisodesKey.parse_tag(episodes), rest[0] if rest else None, iou_mode)
 
 

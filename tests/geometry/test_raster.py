@@ -187,3 +187,39 @@ def test_raster_decisions_agree_with_exact_on_graspnet_sizes():
     assert agreement > 0.95, agreement
     # and the values themselves are close for rectangles this size
     assert np.abs(paired_iou(a, b) - paired_raster_iou(a, b)).mean() < 0.02
+
+
+def test_raster_mode_does_not_clip_at_the_frame_border_as_ggcnn():
+    """A pair crossing the far border of a 20 x 20 frame: GG-CNN (no ``shape``) counts the
+    pixels beyond it, 5 / 17 (a match); clipped to the frame it would be 1 / 7 (no match)."""
+    from sgcli.metrics.grasping import grasp_hits
+
+    pred = np.array([18.0, 10, 0, 10, 10])  # columns 13..23
+    gt = rects([24, 10, 0, 10, 10])  # columns 19..29
+    frame = (20, 20)
+    assert ggcnn_iou(pred, gt[0]) == pytest.approx(5 / 17)
+    assert raster_iou(pred, gt)[0] == pytest.approx(5 / 17)
+    assert raster_iou(pred, gt, shape=frame)[0] == pytest.approx(1 / 7)
+    # evaluate's call path passes the frame shape: raster mode ignores it, as GG-CNN.
+    assert grasp_matches(pred, gt, mode="raster", shape=frame).tolist() == [True]
+    assert grasp_hits(pred, gt, "raster", frame)[1] is (ggcnn_iou(pred, gt[0]) > 0.25)
+    # the clipped rule stays available
+    assert grasp_matches(pred, gt, mode="raster-clip", shape=frame).tolist() == [False]
+    assert grasp_hits(pred, gt, "raster-clip", frame)[1] is False
+
+
+def test_raster_mode_agrees_with_ggcnn_on_border_crossing_pairs():
+    rng = np.random.default_rng(12)
+    frame = (40, 50)
+    n, agree, differ_clipped = 0, 0, 0
+    for _ in range(300):
+        a = np.array([*rng.uniform(35, 55, 1), *rng.uniform(25, 45, 1), rng.uniform(-0.4, 0.4), *rng.uniform(6, 20, 2)])
+        b = a + np.array([*rng.uniform(-4, 4, 2), rng.uniform(-0.2, 0.2), *rng.uniform(-3, 3, 2)])
+        corners = to_corners(np.stack([a, b]))
+        if not ((corners[..., 0] > frame[1] - 1).any() or (corners[..., 1] > frame[0] - 1).any()):
+            continue
+        n += 1
+        reference = ggcnn_iou(a, b) > 0.25 + 1e-9
+        agree += grasp_matches(a, b[None], mode="raster", shape=frame)[0] == reference
+        differ_clipped += grasp_matches(a, b[None], mode="raster-clip", shape=frame)[0] != reference
+    assert n > 100 and agree == n and differ_clipped > 0

@@ -74,3 +74,29 @@ def test_coco_matches_pycocotools_on_the_same_files(tmp_path):
     direct.summarize()
     assert ours == {"AP": direct.stats[0], "AP50": direct.stats[1], "AR1": direct.stats[6]}
     assert 0 < ours["AP50"] <= 1
+
+
+def pfenet_miou(episodes, fold_classes):
+    """PFENet's test loop: I and U summed per class, IoU = I / (U + 1e-10), mean over
+    every class of the fold (a class without episode has I = U = 0: IoU 0)."""
+    inter = {c: 0 for c in fold_classes}
+    union = {c: 0 for c in fold_classes}
+    for c, pred, gt in episodes:
+        inter[c] += int(np.logical_and(pred, gt).sum())
+        union[c] += int(np.logical_or(pred, gt).sum())
+    return float(np.mean([inter[c] / (union[c] + 1e-10) for c in fold_classes]))
+
+
+def test_miou_over_the_fold_scores_an_absent_class_zero_as_pfenet():
+    episodes = [
+        (1, box(20, 20, 0, 10, 0, 10), box(20, 20, 0, 10, 0, 10)),
+        (2, box(20, 20, 0, 1, 0, 10), box(20, 20, 0, 2, 0, 10)),
+    ]
+    acc = IoUAccumulator()
+    for c, pred, gt in episodes:
+        acc.add(c, pred, gt)
+    fold = (1, 2, 3)  # class 3: no episode sampled
+    assert acc.absent(fold) == [3]
+    assert acc.miou(fold) == pytest.approx(pfenet_miou(episodes, fold)) == pytest.approx(0.5)
+    assert acc.miou() == pytest.approx(0.75)  # --miou-classes seen: sgcli's earlier rule
+    assert acc.absent((1, 2)) == [] and acc.miou((1, 2)) == acc.miou()
