@@ -84,7 +84,8 @@ class EvaluateRequest:
     def results_paths(self) -> tuple[Path, Path]:
         heads = None if self.heads is None else Path(self.heads).stem
         return self.run.results(
-            self.split, self.seed, self.mode, self.finetune_steps, heads, self.iou_mode, self.out
+            self.split, self.seed, self.mode, self.finetune_steps, heads, self.iou_mode, self.out,
+            self.miou_classes,
         )
 
 

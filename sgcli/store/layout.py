@@ -19,7 +19,7 @@ settings (heads, IoU mode), an *evaluation tag*
 
     results/episodes-<evaluation tag>.jsonl    per-episode rows
     results/coco-<episodes tag>/coco_gt.json, coco_results.json
-    results/results-<split>[-same-image][-ft<N>]-s<seed>[+<heads stem>][+raster|+raster-clip].json / .md
+    results/results-<split>[-same-image][-ft<N>]-s<seed>[+<heads stem>][+raster|+raster-clip][+miou-seen].json / .md
 
 and an HTML report goes where the user says. Optional parts are left out at
 their defaults so that ``make demo``'s files keep short names. Split names
@@ -266,14 +266,17 @@ class RunLayout:
         heads: str | None = None,
         iou_mode: str = "exact",
         out: Path | None = None,
+        miou_classes: str = "all",
     ) -> tuple[Path, Path]:
-        """The results JSON and Markdown of one ``evaluate`` call (all its folds and shots)."""
+        """The results JSON and Markdown of one ``evaluate`` call (all its folds and shots);
+        ``miou_classes`` other than PFENet's ``all`` adds ``+miou-<it>``."""
         probe = EvaluationKey(
             EpisodesKey(split, None, 1, seed, support_mode, finetune_steps), heads, iou_mode
         )
         mode = "" if support_mode == DEFAULT_SUPPORT_MODE else f"-{support_mode}"
         ft = f"-ft{finetune_steps}" if finetune_steps else ""
-        stem = f"results-{split}{mode}{ft}-s{seed}{probe.suffix}"
+        classes = "" if miou_classes == "all" else f"+miou-{check_component('mIoU classes', miou_classes)}"
+        stem = f"results-{split}{mode}{ft}-s{seed}{probe.suffix}{classes}"
         folder = self.results_folder(out)
         return folder / f"{stem}.json", folder / f"{stem}.md"
 

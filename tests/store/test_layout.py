@@ -17,7 +17,7 @@ SEEDS = (0, 7)
 MODES = ("other-image", "same-image")
 FINETUNE = (0, 20)
 HEADS = (None, "heads-cpu", "heads-paper-gt-object-train")
-IOU_MODES = ("exact", "raster")
+IOU_MODES = ("exact", "raster", "raster-clip")
 
 
 def episodes_keys():
@@ -44,7 +44,7 @@ def test_evaluation_files_round_trip_and_are_unique():
     # COCO files depend on the episodes only (heads and IoU mode change no mask).
     assert len({layout.coco(e) for e in episodes_keys()}) == len(list(episodes_keys()))
     # One results file per evaluate call's settings; distinct settings, distinct files.
-    settings = list(itertools.product(SPLITS, SEEDS, MODES, FINETUNE, HEADS, IOU_MODES))
+    settings = list(itertools.product(SPLITS, SEEDS, MODES, FINETUNE, HEADS, IOU_MODES, (None,), ("all", "seen")))
     results = {layout.results(*s) for s in settings}
     assert len(results) == len(settings)
     assert all(j.suffix == ".json" and m.suffix == ".md" and j.stem == m.stem for j, m in results)
