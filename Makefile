@@ -21,7 +21,8 @@ HEADS_PRESET ?= paper
 HEADS_EPOCHS ?= 30
 SAM_MODEL ?= vit_h
 GN := --root $(GRASPNET_ROOT) --cache $(CACHE)
-OC := --root $(OCID_ROOT) --cache $(CACHE)
+# GSMR-CNN's grasp-to-instance rule (the reader's default too; written out: the protocol's choice)
+OC := --root $(OCID_ROOT) --cache $(CACHE) --grasp-assignment bbox
 SAM := --segmentator sam
 PMF := --segmentator sam --embedder pmf --checkpoint $(PMF_CKPT) --device $(DEVICE)
 

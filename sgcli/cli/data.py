@@ -14,6 +14,7 @@ from sgcli.cli.options import (
     CameraOpt,
     DatasetArg,
     DebugOpt,
+    GraspAssignmentOpt,
     JsonOpt,
     QuietOpt,
     RootOpt,
@@ -35,6 +36,7 @@ def info(
     camera: CameraOpt = "kinect",
     split: Annotated[str | None, typer.Option(help="Only this split.")] = None,
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = None,
     as_json: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -42,7 +44,7 @@ def info(
 ) -> None:
     """Scenes, frames, classes, instances and grasps of every split."""
     reader = open_dataset(
-        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
+        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment
     )
     with progress_bar("indexing labels") as progress:
         rows = summarise(reader, None if split is None else [split], cache, progress)
@@ -83,6 +85,7 @@ def episodes(
     support_mode: Annotated[str | None, typer.Option( help=f"Support protocol: {' or '.join(SUPPORT_MODES)} (default: the split's)." ),] = None,
     min_area: Annotated[float | None, typer.Option( help="Fraction of the frame a query class and a support must cover (default: the split's)." ),] = None,
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = None,
     as_json: JsonOpt = False,
     quiet: QuietOpt = False,
@@ -90,7 +93,7 @@ def episodes(
 ) -> None:
     """Print the seeded episodes of a split: query, class and supports."""
     reader = open_dataset(
-        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
+        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment
     )
     with progress_bar("indexing labels") as progress:
         sampled = split_episodes(

@@ -15,6 +15,7 @@ from sgcli.cli.options import (
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
@@ -53,6 +54,7 @@ def evaluate(
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = DEFAULT_CACHE,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -60,7 +62,7 @@ def evaluate(
     """mIoU, FB-IoU, COCO AP / AP50 / AR1, A_sem and A_semGR of scored episodes."""
     if iou_mode not in ("exact", "raster"):
         raise ConfigError(f"--iou-mode {iou_mode!r}: choose exact or raster")
-    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     n_folds = reader.folded_splits.get(split)
     if fold == "all":
         if n_folds is None:

@@ -28,6 +28,14 @@ CameraOpt = Annotated[str, typer.Option(help="GraspNet camera: kinect or realsen
 SplitFileOpt = Annotated[
     Path | None, typer.Option(help="JSON split file (default: <root>/splits.json if present).", show_default=False)
 ]
+GraspAssignmentOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="OCID: which instance of its class a grasp belongs to: bbox (every instance whose box "
+        "holds its centre, GSMR-CNN's; the default) or mask (the one whose mask holds its centre pixel).",
+        show_default=False,
+    ),
+]
 CacheOpt = Annotated[Path, typer.Option(envvar="SGCLI_CACHE", help="Cache folder.")]
 DEFAULT_CACHE = Path("cache")
 SupportsDirOpt = Annotated[

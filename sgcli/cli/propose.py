@@ -14,6 +14,7 @@ from sgcli.cli.options import (
     CameraOpt,
     DebugOpt,
     DeviceOpt,
+    GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
@@ -39,6 +40,7 @@ def propose(
     split: Annotated[str | None, typer.Option(help="Only the frames of this split (default: all).")] = None,
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split.")] = None,
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     limit: Annotated[int | None, typer.Option(help="Only the first N frames.")] = None,
     shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard.")] = None,
     cache: CacheOpt = DEFAULT_CACHE,
@@ -70,7 +72,7 @@ def propose(
     )
     shard_kn = parse_shard(shard) if shard is not None else None
     filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter)
-    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     backend = build_segmentator(
         segmentator,
         reader,

@@ -15,6 +15,7 @@ from sgcli.cli.options import (
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
@@ -45,6 +46,7 @@ def score(
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     support_mode: Annotated[str | None, typer.Option(help=f"{' or '.join(SUPPORT_MODES)} (default: the split's protocol).")] = None,
     min_area: Annotated[float | None, typer.Option(help="Fraction of the frame a query class and support must cover.")] = None,
     multi_instance: Annotated[bool, typer.Option(help="Keep every candidate above --threshold; 'absent' when none.")] = False,
@@ -68,7 +70,7 @@ def score(
         raise ConfigError("--multi-instance needs --threshold T (find one with `sgcli score --calibrate`)")
     vit = "pmf / dino" if embedder not in ("pmf", "dino") else embedder
     refuse_foreign_options(ctx, embedder, dict.fromkeys(("checkpoint", "arch", "input_size", "finetune_steps"), vit))
-    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     backend = build_embedder(
         embedder, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
     )

@@ -16,6 +16,7 @@ from sgcli.cli.options import (
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
@@ -68,6 +69,7 @@ def show(
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = DEFAULT_CACHE,
     device: DeviceOpt = "cpu",
     quiet: QuietOpt = False,
@@ -77,7 +79,7 @@ def show(
     if scale is not None and not 0 < scale <= 8:
         raise ConfigError(f"--scale {scale}: choose a value in (0, 8]")
     reader = open_dataset(
-        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file
+        dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment
     )
     paths = CacheLayout.of(cache, reader).run(segmentator, embedder)
     mode = support_mode or reader.episode_protocol(split).support_mode

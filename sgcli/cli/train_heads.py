@@ -15,6 +15,7 @@ from sgcli.cli.options import (
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
@@ -47,12 +48,13 @@ def train_heads_command(
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = DEFAULT_CACHE,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     """Train the three UNet heads on depth + the chosen candidate's heatmap (never runs a segmentator)."""
-    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     chosen = tuple(h.strip() for h in heads.split(",") if h.strip())
     request = TrainHeadsRequest(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,

@@ -122,6 +122,14 @@ class Dataset(ABC):
     def read_instances(self, key: str) -> FrameLabels:
         """The labelled instances of one frame (reads labels and grasps, not rgb or depth)."""
 
+    def labels_config(self) -> dict:
+        """Reading options that change the labels (grasp counts, instances): ``{}`` when none.
+
+        The instance index is keyed by them (``sgcli.datasets.index``): OCID's
+        ``{"grasp_assignment": ...}``.
+        """
+        return {}
+
     def episode_protocol(self, split: str) -> EpisodeProtocol:
         """How episodes of ``split`` are drawn (PFENet-style sampling by default)."""
         return EpisodeProtocol()

@@ -3,11 +3,16 @@
 The episode sampler and ``sgcli data info`` need, for every frame of a split,
 which classes it shows and how large they are. That means reading every label
 image once (48,640 for GraspNet-1B's Kinect frames), so the result is cached
-in ``<cache>/index/<dataset>[-<camera>].h5`` and extended with the frames a
-later call adds. Frames are kept sorted by key, so the file does not depend on
+in ``<cache>/index/<dataset>[-<camera>][+<labels>].h5`` and extended with the
+frames a later call adds. The reader's :meth:`~sgcli.datasets.base.Dataset.labels_config`
+(OCID's grasp assignment) changes the grasp counts, so it names the file
+(``CacheLayout.index``, left out at the reader's default) and is kept in the
+attrs: a file written under other labels settings, or before they were
+recorded, is rebuilt rather than mixed. Frames are kept sorted by key, so the file does not depend on
 the order in which frames were indexed.
 
-Layout: attrs ``schema``, ``dataset``, ``root``; ``frames/key``,
+Layout: attrs ``schema``, ``dataset``, ``root``, ``labels`` (JSON of
+``labels_config``); ``frames/key``,
 ``frames/scene`` (vlen str), ``frames/height``, ``frames/width`` (pixels),
 ``frames/start`` (row offsets, n_frames + 1: the instances of frame i are rows
 start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``.
@@ -15,6 +20,7 @@ start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -88,12 +94,21 @@ class InstanceIndex:
         return out
 
 
-def _read(path: Path, root: str) -> dict[str, IndexedFrame]:
-    """Frames of a cached index; none if it is missing or was built for another root."""
+def _labels_attr(dataset: Dataset) -> str:
+    return json.dumps(dataset.labels_config(), sort_keys=True)
+
+
+def _read(path: Path, root: str, labels: str = "{}") -> dict[str, IndexedFrame]:
+    """Frames of a cached index; none if it is missing or was built for another root or
+    other labels settings (an index without the ``labels`` attr counts as ``{}``)."""
     if not path.is_file():
         return {}
     with h5py.File(path, "r") as f:
-        if f.attrs.get("schema") != SCHEMA or f.attrs.get("root") != root:
+        if (
+            f.attrs.get("schema") != SCHEMA
+            or f.attrs.get("root") != root
+            or f.attrs.get("labels", "{}") != labels
+        ):
             return {}
         keys = [k.decode() for k in f["frames/key"][:]]
         scenes = [s.decode() for s in f["frames/scene"][:]]
@@ -118,6 +133,7 @@ def _write(path: Path, dataset: Dataset, frames: dict[str, IndexedFrame]) -> Non
         f.attrs["schema"] = SCHEMA
         f.attrs["dataset"] = dataset.name
         f.attrs["root"] = str(dataset.root.resolve())
+        f.attrs["labels"] = _labels_attr(dataset)
         f.create_dataset("frames/key", data=np.array(index.keys, dtype=object), dtype=text)
         f.create_dataset("frames/scene", data=np.array(index.scenes, dtype=object), dtype=text)
         f.create_dataset(
@@ -144,7 +160,9 @@ def build_index(
     ``cache_dir`` None nothing is cached.
     """
     path = CacheLayout.of(cache_dir, dataset).index() if cache_dir is not None else None
-    frames = _read(path, str(dataset.root.resolve())) if path is not None else {}
+    frames = (
+        _read(path, str(dataset.root.resolve()), _labels_attr(dataset)) if path is not None else {}
+    )
     missing = [r for r in refs if r.key not in frames]
     if missing:
         with ThreadPoolExecutor(max_workers=workers) as pool:

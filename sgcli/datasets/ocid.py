@@ -21,11 +21,32 @@ timestamped file name such as ``result_2018-08-21-14-44-31.png`` and
 id without padding (``8``, ``26``).
 
 Frame keys are ``"<seq>/<name>"``; a frame's scene is its sequence, so
-supports are never taken from the query's sequence. A per-class grasp belongs
-to the instance of that class whose mask holds the rectangle's centre pixel
-(centre rounded to the nearest pixel); a rectangle whose centre lies on no
-instance of its class, or outside the image, is dropped. OCID has no grasp
-score: every grasp scores 1.
+supports are never taken from the query's sequence. OCID has no grasp score:
+every grasp scores 1.
+
+Grasp to instance (``grasp_assignment``). The annotation files are per class;
+which instance of the class a grasp belongs to is a rule of the protocol:
+
+- ``"bbox"`` (the default, GSMR-CNN's ``generate_COCO.py``): a grasp belongs to
+  every instance of its class whose bounding box holds its centre (the mean of
+  its four corners), boundary included. The box is pycocotools' ``toBbox`` of
+  the instance mask read as GSMR-CNN reads it: ``x1 <= cx <= x2`` with
+  ``x1`` the mask's first column and ``x2`` its last column + 1 (rows alike).
+  Two instances of one class whose boxes overlap may share a grasp.
+- ``"mask"`` (sgcli's rule before GSMR-CNN's became the default): a grasp belongs to the instance of its
+  class whose mask holds its centre pixel (centre rounded to the nearest
+  pixel); a centre on no instance of its class, or outside the image, drops
+  the grasp.
+
+The choice changes the instances' grasp counts, hence the instance index
+(keyed by it, see ``labels_config``) and the episodes of the test splits (an
+instance without grasps drops its class's episode).
+
+Annotated quads. OCID-grasp's corners are hand-clicked quadrilaterals, not
+exact rectangles: ``Grasps.rects`` holds each quad's refit rectangle (centre =
+corner mean, ``w = |p1 - p0|``, ``h = |p2 - p1|``, angle of p0 -> p1; for the
+heatmap targets and the A_sem test) and ``Grasps.polygons`` the quad as
+annotated, which A_semGR's IoU uses, as grasp_det_seg_cnn does.
 
 Splits: ``object`` / ``object-train`` are GSMR-CNN's object-wise protocol
 (validation_0 images with the 8 novel classes, training_0 images with the 17
@@ -91,6 +112,10 @@ BUILTIN_SPLITS: dict[str, tuple[str, tuple[int, ...]]] = {
     "image-train": ("training_0", ALL_CLASSES),
 }
 
+#: Grasp-to-instance rules (see the module docstring) and the default: GSMR-CNN's.
+GRASP_ASSIGNMENTS: tuple[str, ...] = ("bbox", "mask")
+DEFAULT_GRASP_ASSIGNMENT = "bbox"
+
 #: Image size the default intrinsics are for (width, height).
 XTION_SIZE: tuple[int, int] = (640, 480)
 
@@ -139,6 +164,18 @@ class _Labels:
     labels_path: Path
 
 
+def _instance_boxes(instances: np.ndarray, ids: list[int]) -> dict[int, tuple[int, int, int, int]]:
+    """Instance id -> GSMR-CNN's box ``(x1, y1, x2, y2)`` of its mask: pycocotools' ``toBbox``
+    ``[x, y, w, h]`` as ``x1 = x``, ``x2 = x + w`` (first column, last column + 1; rows alike)."""
+    boxes = {}
+    for instance_id in ids:
+        mask = instances == instance_id
+        cols = np.flatnonzero(mask.any(axis=0))
+        rows = np.flatnonzero(mask.any(axis=1))
+        boxes[instance_id] = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+    return boxes
+
+
 def parse_labels_text(text: str, source: str = "labels.txt") -> tuple[int, ...]:
     """An OCID ``labels.txt`` -> class id of instance k at index k-1.
 
@@ -174,8 +211,20 @@ class OcidDataset(Dataset):
     folded_splits: dict[str, int] = {}
     grasp_width_range = (90.0, "px")  # OCID-grasp's rectangles are in pixels (no metric depth scale)
 
-    def __init__(self, root: Path, split_file: Path | None = None) -> None:
+    def __init__(
+        self,
+        root: Path,
+        split_file: Path | None = None,
+        grasp_assignment: str = DEFAULT_GRASP_ASSIGNMENT,
+    ) -> None:
         super().__init__(root)
+        if grasp_assignment not in GRASP_ASSIGNMENTS:
+            raise ConfigError(
+                f"grasp assignment {grasp_assignment!r}: choose "
+                f"{' or '.join(GRASP_ASSIGNMENTS)} (bbox: GSMR-CNN's instance boxes; "
+                "mask: the centre pixel on the instance mask)"
+            )
+        self.grasp_assignment = grasp_assignment
         if not (self.root / "data_split").is_dir():
             raise DataError(
                 f"{self.root}: not an OCID-grasp root (no data_split/); "
@@ -281,6 +330,17 @@ class OcidDataset(Dataset):
     def class_names(self) -> dict[int, str]:
         return dict(CLASS_NAMES)
 
+    @property
+    def index_tag(self) -> str | None:
+        """Names the instance index when the assignment is not the default (``grasps_mask``)."""
+        if self.grasp_assignment == DEFAULT_GRASP_ASSIGNMENT:
+            return None
+        return f"grasps_{self.grasp_assignment}"
+
+    def labels_config(self) -> dict:
+        """The reading choices that change the labels (here, which instance has which grasps)."""
+        return {"grasp_assignment": self.grasp_assignment}
+
     # ---- reading one frame -----------------------------------------------------------
     def _locate(self, key: str) -> tuple[Path, str]:
         """Frame key -> (sequence folder, image file name)."""
@@ -337,7 +397,7 @@ class OcidDataset(Dataset):
     def _assign_grasps(
         self, seq_dir: Path, stem: str, instances: np.ndarray, classes: dict[int, int]
     ) -> Grasps:
-        """Read every per-class grasp file of a frame and give each rectangle its instance.
+        """Read every per-class grasp file of a frame and give each quad its instance(s).
 
         Args:
             seq_dir: the sequence folder.
@@ -347,9 +407,13 @@ class OcidDataset(Dataset):
 
         Returns:
             Grasps with rects (N, 5) float32 ``(x, y, theta, w, h)`` in pixels and
-            radians, the instance of each, and scores 1.
+            radians (the quads' refit rectangles), polygons (N, 4, 2) the quads as
+            annotated, the instance of each, and scores 1. With ``bbox``
+            assignment a quad appears once per instance it is given to, grouped
+            by class, then instance, then file order.
         """
         height, width = instances.shape
+        boxes = _instance_boxes(instances, list(classes)) if self.grasp_assignment == "bbox" else {}
         parts = []
         for class_id in sorted(set(classes.values())):
             path = seq_dir / "Annotations_per_class" / stem / str(class_id) / f"{stem}.txt"
@@ -359,15 +423,27 @@ class OcidDataset(Dataset):
             if not len(corners):
                 continue
             rects = rectangles.from_corners(corners)
-            rects = rects[np.isfinite(rects).all(axis=1)]
+            finite = np.isfinite(rects).all(axis=1)
+            rects, corners = rects[finite], corners[finite]
+            own = sorted(i for i, c in classes.items() if c == class_id)
+            ones = np.ones(len(rects), np.float32)
+            if self.grasp_assignment == "bbox":
+                for instance_id in own:
+                    x1, y1, x2, y2 = boxes[instance_id]
+                    keep = (
+                        (x1 <= rects[:, 0]) & (rects[:, 0] <= x2)
+                        & (y1 <= rects[:, 1]) & (rects[:, 1] <= y2)
+                    )  # fmt: skip
+                    ids = np.full(int(keep.sum()), instance_id, np.int32)
+                    parts.append(Grasps(rects[keep], ids, ones[keep], corners[keep]))
+                continue
             px = np.rint(rects[:, 0])
             py = np.rint(rects[:, 1])
             inside = (px >= 0) & (px < width) & (py >= 0) & (py < height)
             ids = np.zeros(len(rects), dtype=np.int32)
             ids[inside] = instances[py[inside].astype(np.intp), px[inside].astype(np.intp)]
-            own = [i for i, c in classes.items() if c == class_id]
             keep = inside & np.isin(ids, own)
-            parts.append(Grasps(rects[keep], ids[keep], np.ones(int(keep.sum()), np.float32)))
+            parts.append(Grasps(rects[keep], ids[keep], ones[keep], corners[keep]))
         return Grasps.concatenate(parts)
 
     def _check_semantic(self, seq_dir: Path, name: str, labels: _Labels) -> None:

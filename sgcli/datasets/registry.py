@@ -34,7 +34,7 @@ def open_dataset(name: str, root: Path, **options) -> Dataset:
         name: a key of ``DATASETS``.
         root: the dataset's root folder.
         options: the reader's keyword options (GraspNet: ``camera``,
-            ``split_file``; OCID: ``split_file``); None keeps the reader's
+            ``split_file``; OCID: ``split_file``, ``grasp_assignment``); None keeps the reader's
             default, and an option only another reader takes (``camera`` for
             OCID, recorded with one camera) is dropped.
 

@@ -8,6 +8,15 @@ values follow detectron2's and mmcv's ``box_iou_rotated`` (their published
 test fixtures, converted to our angle convention) and shapely's polygon
 intersection (within 1e-6), see tests/geometry/test_exact_iou.py.
 
+:func:`rect_polygon_iou` takes annotated quadrilaterals (OCID-grasp's
+ground truth, which are not exact rectangles) instead of the second set of
+rectangles: each quad is clipped by the rectangle's four half-planes. Clipping
+a polygon by a convex one is exact for any *simple* polygon, convex or not
+(Sutherland-Hodgman may leave zero-width slivers along the clip edges, whose
+signed area is zero), so a concave quad needs no special rule; a
+self-intersecting ("bow-tie") quad has no well-defined area and is reported by
+:func:`quads_simple` for the caller to handle.
+
 Degenerate input. A rectangle with ``w <= 0`` or ``h <= 0`` has exact IoU 0
 with everything (itself included); one with a non-finite value gives NaN,
 which never matches (``NaN > 0.25`` is false).
@@ -204,3 +213,73 @@ def rect_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         (N,) float64 IoU in [0, 1] (0 for no area, NaN for non-finite input).
     """
     return pairwise_iou(_as_rect(a, "a")[None], b)[0]
+
+
+def _segments_cross(p: np.ndarray, q: np.ndarray, r: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Whether segments p-q and r-s (each (N, 2)) cross at a point inside both (strictly)."""
+
+    def orient(a, b, c):
+        return np.sign((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+    return (orient(p, q, r) * orient(p, q, s) < 0) & (orient(r, s, p) * orient(r, s, q) < 0)
+
+
+def quads_simple(polygons: np.ndarray) -> np.ndarray:
+    """Which quads (N, 4, 2) are simple (no two opposite edges cross): convex or concave.
+
+    A self-intersecting ("bow-tie") quad, whose edges p0-p1 and p2-p3 or p1-p2
+    and p3-p0 cross, is False; so is a non-finite one.
+    """
+    q = np.asarray(polygons, dtype=np.float64).reshape(-1, 4, 2)
+    finite = np.isfinite(q).all(axis=(1, 2))
+    with np.errstate(invalid="ignore"):
+        bow = _segments_cross(q[:, 0], q[:, 1], q[:, 2], q[:, 3]) | _segments_cross(
+            q[:, 1], q[:, 2], q[:, 3], q[:, 0]
+        )
+    return finite & ~bow
+
+
+def rect_polygon_iou(a: np.ndarray, polygons: np.ndarray) -> np.ndarray:
+    """Exact IoU of one rectangle against many simple quadrilaterals.
+
+    Args:
+        a: (5,) rectangle.
+        polygons: (N, 4, 2) ``(x, y)`` corners, in either winding; each must
+            be simple (:func:`quads_simple`), else its value is meaningless.
+
+    Returns:
+        (N,) float64 IoU in [0, 1]: 0 for a rectangle or quad with no area,
+        NaN for non-finite input.
+    """
+    a = _as_rect(a, "a")
+    q = np.asarray(polygons, dtype=np.float64).reshape(-1, 4, 2)
+    n = len(q)
+    out = np.zeros(n)
+    if n == 0:
+        return out
+    fin_a, prop_a = _status(a[None])
+    finite_q = np.isfinite(q).all(axis=(1, 2))
+    out[~finite_q] = np.nan
+    if not fin_a[0]:
+        out[:] = np.nan
+        return out
+    if not prop_a[0]:
+        return out
+    idx = np.flatnonzero(finite_q)
+    for start in range(0, len(idx), _CHUNK_PAIRS):
+        sel = idx[start : start + _CHUNK_PAIRS]
+        pts = q[sel] - a[None, None, :2]  # relative to the rectangle's centre
+        count = np.full(len(sel), 4)
+        area_q = _polygon_area(pts, count)
+        u = np.array([np.cos(a[2]), -np.sin(a[2])])
+        v = np.array([np.sin(a[2]), np.cos(a[2])])
+        scale = max(a[3], a[4]) + np.abs(pts).max(axis=(1, 2))
+        eps = 1e-12 * scale
+        clipped, clipped_count = pts, count
+        for normal, half in ((u, a[3] / 2), (-u, a[3] / 2), (v, a[4] / 2), (-v, a[4] / 2)):
+            normals = np.broadcast_to(normal, (len(sel), 2))
+            offsets = np.full(len(sel), half)
+            clipped, clipped_count = _clip_halfplane(clipped, clipped_count, normals, offsets, eps)
+        inter = _polygon_area(clipped, clipped_count)
+        out[sel] = _iou_from_areas(inter, np.full(len(sel), a[3] * a[4]), area_q)
+    return out

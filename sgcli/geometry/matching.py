@@ -7,6 +7,16 @@
 - :func:`points_in_rects`, :func:`point_in_any`: A_sem (the predicted centre
   inside a ground-truth rectangle, boundary included).
 
+Annotated quadrilaterals. Where the ground truth comes as quads that are not
+exact rectangles (OCID-grasp), ``polygons`` (N, 4, 2) gives them and the exact
+IoU is taken against each quad itself, as grasp_det_seg_cnn (the OCID
+reference) does with shapely; the angle test stays on the refit rectangle's
+angle (``gt[:, 2]``), as the reference's ``prepare_frcnn_format`` angle.
+A self-intersecting quad (whose shapely polygon is invalid, and which the
+reference's ``try/except`` skips) falls back to its refit rectangle. The raster
+mode (GG-CNN's rule, for comparisons) and A_sem's containment test keep the
+rectangles.
+
 Decisions are strict comparisons with a margin of :data:`DECISION_EPS`
 against rounding: an IoU of exactly 0.25 or an angle difference of exactly
 30 degrees, computed as 0.25 plus or 30 degrees minus a last-bit error, is
@@ -21,7 +31,7 @@ import math
 import numpy as np
 
 from sgcli.geometry._input import _as_rect, _as_rects
-from sgcli.geometry.exact_iou import rect_iou
+from sgcli.geometry.exact_iou import quads_simple, rect_iou, rect_polygon_iou
 from sgcli.geometry.raster import raster_iou
 
 #: Margin of the strict decisions (IoU > threshold, angle < threshold) and of
@@ -53,6 +63,7 @@ def grasp_matches(
     angle_threshold: float = math.radians(30),
     mode: str = "exact",
     shape: tuple[int, int] | None = None,
+    polygons: np.ndarray | None = None,
 ) -> np.ndarray:
     """Which ground-truth grasps a predicted grasp matches (A_semGR's rule).
 
@@ -67,6 +78,8 @@ def grasp_matches(
         mode: ``"exact"`` (polygon IoU, the default) or ``"raster"`` (GG-CNN's
             pixel counting, :func:`raster_iou`).
         shape: ``(H, W)`` for the raster mode (None: GG-CNN's unclipped canvas).
+        polygons: (N, 4, 2) annotated quads of ``gt`` (None: the rectangles
+            are the annotation); the exact mode's IoU is taken against them.
 
     Returns:
         (N,) bool.
@@ -81,8 +94,16 @@ def grasp_matches(
     idx = np.flatnonzero(close)
     if len(idx) == 0:
         return out
+    if polygons is not None:
+        polygons = np.asarray(polygons, dtype=np.float64).reshape(-1, 4, 2)
+        if len(polygons) != len(gt):
+            raise ValueError(f"grasp_matches: {len(gt)} rectangles but {len(polygons)} polygons")
     if mode == "exact":
         iou = rect_iou(pred, gt[idx])
+        if polygons is not None:
+            quads = polygons[idx]
+            simple = quads_simple(quads)
+            iou[simple] = rect_polygon_iou(pred, quads[simple])
     else:
         iou = raster_iou(pred, gt[idx], shape)
     with np.errstate(invalid="ignore"):
@@ -97,9 +118,15 @@ def any_match(
     angle_threshold: float = math.radians(30),
     mode: str = "exact",
     shape: tuple[int, int] | None = None,
+    polygons: np.ndarray | None = None,
 ) -> bool:
-    """Whether a predicted grasp matches at least one ground-truth grasp (A_semGR)."""
-    return bool(grasp_matches(pred, gt, iou_threshold, angle_threshold, mode, shape).any())
+    """Whether a predicted grasp matches at least one ground-truth grasp (A_semGR).
+
+    ``polygons``: the annotated quads of ``gt``, if any (see :func:`grasp_matches`).
+    """
+    return bool(
+        grasp_matches(pred, gt, iou_threshold, angle_threshold, mode, shape, polygons).any()
+    )
 
 
 # --------------------------------------------------------------------------------------

@@ -3,7 +3,9 @@
 - A_sem: the predicted grasp centre lies inside at least one ground-truth
   grasp rectangle of the target object(s).
 - A_semGR: the predicted grasp matches at least one of them: rectangle IoU >
-  0.25 and angle difference < 30 degrees, modulo 180 degrees.
+  0.25 and angle difference < 30 degrees, modulo 180 degrees. Where the
+  ground truth is annotated as quadrilaterals (OCID-grasp), the IoU is taken
+  against the annotated quad, the angle against its refit rectangle's.
 Episodes with no prediction count as misses for both.
 """
 
@@ -17,12 +19,24 @@ from sgcli.geometry.matching import any_match, point_in_any
 
 
 def grasp_hits(
-    pred: np.ndarray | None, gt: np.ndarray, mode: str = "exact", shape: tuple[int, int] | None = None
+    pred: np.ndarray | None,
+    gt: np.ndarray,
+    mode: str = "exact",
+    shape: tuple[int, int] | None = None,
+    polygons: np.ndarray | None = None,
 ) -> tuple[bool, bool]:
-    """(A_sem hit, A_semGR hit) of one predicted (5,) grasp against (N, 5) ground truth."""
+    """(A_sem hit, A_semGR hit) of one predicted (5,) grasp against (N, 5) ground truth.
+
+    Args:
+        polygons: (N, 4, 2) annotated quads of ``gt`` (``Grasps.polygons``), or
+            None where the rectangles are the annotation; A_semGR's exact IoU
+            uses them, A_sem's containment test the rectangles.
+    """
     if pred is None or len(gt) == 0:
         return False, False
-    return point_in_any(pred[:2], gt), any_match(pred, gt, mode=mode, shape=shape)
+    return point_in_any(pred[:2], gt), any_match(
+        pred, gt, mode=mode, shape=shape, polygons=polygons
+    )
 
 
 @dataclass

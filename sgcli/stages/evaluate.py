@@ -27,6 +27,7 @@ import numpy as np
 from sgcli.datasets.base import Dataset
 from sgcli.datasets.episodes import negative_episodes
 from sgcli.datasets.index import build_index
+from sgcli.errors import ConfigError
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
@@ -169,23 +170,24 @@ def evaluate_run(
             **counts,
         }
         if heads is not None:
-            target = frame.grasps.rects[np.isin(frame.grasps.instance_ids, instance_ids)]
+            target_grasps = frame.grasps.select(np.isin(frame.grasps.instance_ids, instance_ids))
+            target, polygons = target_grasps.rects, target_grasps.polygons
             rect = None
             if row >= 0 and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 rect = predictor.grasp(frame.depth, _heatmap(candidates, int(row)), fx).rect
             shape = (frame.height, frame.width)
-            sem, sem_gr = grasp_hits(rect, target, iou_mode, shape)
+            sem, sem_gr = grasp_hits(rect, target, iou_mode, shape, polygons)
             grasps.add(sem, sem_gr)
             rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
-            rule_hits = grasp_hits(rule_rect, target, iou_mode, shape)
+            rule_hits = grasp_hits(rule_rect, target, iou_mode, shape, polygons)
             rule.add(*rule_hits)
             oracle_rect = None
             if gt.any() and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 # its own generator: the heads' own tie-breaks stay those of a run without it
                 oracle_rect = predictor.grasp(frame.depth, soft_heatmap(gt), fx, oracle_rng).rect
-            oracle_hits = grasp_hits(oracle_rect, target, iou_mode, shape)
+            oracle_hits = grasp_hits(oracle_rect, target, iou_mode, shape, polygons)
             oracle.add(*oracle_hits)
             record.update({
                 "grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr,
@@ -253,6 +255,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                 key = request.evaluation_key(fold, k)
                 episodes_path = run.episodes(key.episodes)
                 results = read_episodes(episodes_path)
+                _check_labels(dataset, results.attrs, episodes_path)
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
                     embeddings = EmbeddingStore(run.embeddings, run.support_embeddings)
                 metrics, rows = evaluate_run(
@@ -278,6 +281,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "support_mode": request.mode,
         "finetune_steps": request.finetune_steps,
         "iou_mode": request.iou_mode,
+        "grasp_assignment": dataset.labels_config().get("grasp_assignment"),
         "heads": None if request.heads is None else str(request.heads),
         "heads_preset": None if heads is None else heads.preset.to_json(),
         "heads_collapsed": None if heads is None else heads.collapsed,
@@ -293,6 +297,23 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     atomic_write_text(json_path, json.dumps(summary, indent=2))
     atomic_write_text(md_path, markdown_report(dataset.name, request.split, run_rows, config))
     return runs, json_path
+
+
+def _check_labels(dataset: Dataset, attrs: dict, path: Path) -> None:
+    """Refuse episodes sampled under other labels settings (OCID's grasp assignment) than the
+    reader's: which instances have grasps decides the test splits' episodes. Episodes written
+    before the setting was recorded count as OCID's former ``mask`` rule."""
+    stored = json.loads(str(attrs.get("labels", "{}")) or "{}")
+    wanted = dataset.labels_config()
+    if not stored and "grasp_assignment" in wanted:
+        stored = {"grasp_assignment": "mask"}  # OCID episodes from before the option: the mask rule
+    if stored != wanted:
+        shown = ", ".join(f"{k}={v}" for k, v in sorted(stored.items())) or "no labels settings"
+        raise ConfigError(
+            f"{path}: sampled with {shown}, but this reader reads "
+            f"{', '.join(f'{k}={v}' for k, v in sorted(wanted.items()))}; re-run score with the "
+            "same --grasp-assignment, or evaluate with the one the episodes were sampled with"
+        )
 
 
 def _stored_config(path: Path) -> dict:

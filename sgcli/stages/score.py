@@ -277,6 +277,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
             "candidates_hash": candidates.attrs.get("config_hash", ""),
             "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
             "finetune": json.dumps(finetune.to_json()),
+            "labels": json.dumps(dataset.labels_config(), sort_keys=True),
         }
     path = paths.episodes(key)
     write_episodes(path, results)

@@ -2,13 +2,18 @@
 
 A cache folder holds, for each dataset (and GraspNet camera)::
 
-    <cache>/index/<dataset>[-<camera>].h5                     instance index
+    <cache>/index/<dataset>[-<camera>][+<labels tag>].h5      instance index
     <cache>/<dataset>[-<camera>]/candidates-<seg>.h5          propose (or .shard-K-of-N.h5)
     <cache>/<dataset>[-<camera>]/supports-<emb>.h5            support embeddings
     <cache>/<dataset>[-<camera>]/<seg>+<emb>/embeddings.h5    candidate embeddings
     <cache>/<dataset>[-<camera>]/<seg>+<emb>/episodes-<episodes tag>.h5
     <cache>/<dataset>[-<camera>]/<seg>+<emb>/heads-<preset>[-gt][-<split>][-<k>shot][-s<seed>].pt
     <cache>/<dataset>[-<camera>]/<seg>+<emb>/results/         evaluate (see below)
+
+The labels tag names reading options that change the grasp counts of the
+index (the reader's ``index_tag``: OCID's ``grasps_mask`` for
+``--grasp-assignment mask``), left out at the reader's default; the other
+files do not depend on them (the episodes' attrs record them).
 
 The episodes tag is ``<split>[-f<fold>]-<k>shot-s<seed>[-same-image][-ft<N>]``:
 the support mode appears when it is not ``other-image`` and the fine-tuning
@@ -176,16 +181,21 @@ class CacheLayout:
         root: the cache folder (``--cache``, ``SGCLI_CACHE``, ``./cache``).
         dataset: the dataset's registry name (``graspnet``, ``ocid``).
         camera: GraspNet's camera, or None for datasets with one camera.
+        index_tag: the reader's labels settings when not its default (OCID's
+            ``grasps_mask``), or None: names the instance index only.
     """
 
     root: Path
     dataset: str
     camera: str | None = None
+    index_tag: str | None = None
 
     @classmethod
     def of(cls, root: Path, dataset) -> CacheLayout:
-        """The layout of a dataset reader (anything with ``name`` and ``camera``)."""
-        return cls(Path(root), dataset.name, dataset.camera)
+        """The layout of a dataset reader (anything with ``name``, ``camera`` and
+        optionally ``index_tag``)."""
+        tag = getattr(dataset, "index_tag", None)
+        return cls(Path(root), dataset.name, dataset.camera, tag)
 
     @property
     def name(self) -> str:
@@ -196,7 +206,8 @@ class CacheLayout:
         return self.root / self.name
 
     def index(self) -> Path:
-        return self.root / "index" / f"{self.name}.h5"
+        tag = "" if not self.index_tag else f"+{check_component('index tag', self.index_tag)}"
+        return self.root / "index" / f"{self.name}{tag}.h5"
 
     def candidates(self, segmentator: str, shard: tuple[int, int] | None = None) -> Path:
         path = self.folder / f"candidates-{check_component('segmentator', segmentator)}.h5"

@@ -28,11 +28,18 @@ class Grasps:
         instance_ids: (N,) int32, the instance each grasp belongs to.
         scores: (N,) float32, higher is better (GraspNet: 1.1 - friction
             coefficient; OCID has no score and stores 1).
+        polygons: (N, 4, 2) float32 ``(x, y)`` corners as annotated, p0-p1 the
+            opening edge, for datasets whose annotations are quadrilaterals
+            rather than exact rectangles (OCID-grasp); ``rects`` are then their
+            refit rectangles. ``None`` where the rectangles are exact (GraspNet).
+            A_semGR's IoU uses the polygon where there is one
+            (:func:`sgcli.geometry.matching.grasp_matches`).
     """
 
     rects: np.ndarray
     instance_ids: np.ndarray
     scores: np.ndarray
+    polygons: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.rects = np.asarray(self.rects, dtype=np.float32).reshape(-1, 5)
@@ -44,6 +51,19 @@ class Grasps:
                 f"Grasps: {n} rects but {len(self.instance_ids)} instance ids "
                 f"and {len(self.scores)} scores"
             )
+        if self.polygons is not None:
+            self.polygons = np.asarray(self.polygons, dtype=np.float32).reshape(-1, 4, 2)
+            if len(self.polygons) != n:
+                raise ValueError(f"Grasps: {n} rects but {len(self.polygons)} polygons")
+
+    def select(self, keep: np.ndarray) -> Grasps:
+        """The grasps picked by a boolean mask or index array, polygons included."""
+        return Grasps(
+            self.rects[keep],
+            self.instance_ids[keep],
+            self.scores[keep],
+            None if self.polygons is None else self.polygons[keep],
+        )
 
     @classmethod
     def empty(cls) -> Grasps:
@@ -54,17 +74,19 @@ class Grasps:
 
     def of_instance(self, instance_id: int) -> Grasps:
         """The grasps of one instance, in their stored order."""
-        keep = self.instance_ids == instance_id
-        return Grasps(self.rects[keep], self.instance_ids[keep], self.scores[keep])
+        return self.select(self.instance_ids == instance_id)
 
     @classmethod
     def concatenate(cls, parts: list[Grasps]) -> Grasps:
+        """The grasps of ``parts`` in order; polygons kept only when every part has them."""
         if not parts:
             return cls.empty()
+        with_polygons = all(p.polygons is not None for p in parts)
         return cls(
             np.concatenate([p.rects for p in parts]),
             np.concatenate([p.instance_ids for p in parts]),
             np.concatenate([p.scores for p in parts]),
+            np.concatenate([p.polygons for p in parts]) if with_polygons else None,
         )
 
 
