@@ -15,6 +15,7 @@ from sgcli.cli.options import (
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
@@ -54,6 +55,7 @@ def evaluate(
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
     split_file: SplitFileOpt = None,
+    grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = DEFAULT_CACHE,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -63,7 +65,7 @@ def evaluate(
         raise ConfigError(f"--iou-mode {iou_mode!r}: choose exact, raster or raster-clip")
     if miou_classes not in ("all", "seen"):
         raise ConfigError(f"--miou-classes {miou_classes!r}: choose all or seen")
-    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file)
+    reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     n_folds = reader.folded_splits.get(split)
     if fold == "all":
         if n_folds is None:

@@ -27,6 +27,7 @@ import numpy as np
 from sgcli.datasets.base import Dataset
 from sgcli.datasets.episodes import negative_episodes
 from sgcli.datasets.index import build_index
+from sgcli.errors import ConfigError
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
@@ -172,23 +173,24 @@ def evaluate_run(
             **counts,
         }
         if heads is not None:
-            target = frame.grasps.rects[np.isin(frame.grasps.instance_ids, instance_ids)]
+            target_grasps = frame.grasps.select(np.isin(frame.grasps.instance_ids, instance_ids))
+            target, polygons = target_grasps.rects, target_grasps.polygons
             rect = None
             if row >= 0 and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 rect = predictor.grasp(frame.depth, _heatmap(candidates, int(row)), fx).rect
             shape = (frame.height, frame.width)
-            sem, sem_gr = grasp_hits(rect, target, iou_mode, shape)
+            sem, sem_gr = grasp_hits(rect, target, iou_mode, shape, polygons)
             grasps.add(sem, sem_gr)
             rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
-            rule_hits = grasp_hits(rule_rect, target, iou_mode, shape)
+            rule_hits = grasp_hits(rule_rect, target, iou_mode, shape, polygons)
             rule.add(*rule_hits)
             oracle_rect = None
             if gt.any() and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 # its own generator: the heads' own tie-breaks stay those of a run without it
                 oracle_rect = predictor.grasp(frame.depth, soft_heatmap(gt), fx, oracle_rng).rect
-            oracle_hits = grasp_hits(oracle_rect, target, iou_mode, shape)
+            oracle_hits = grasp_hits(oracle_rect, target, iou_mode, shape, polygons)
             oracle.add(*oracle_hits)
             record.update({
                 "grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr,
@@ -264,6 +266,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                 key = request.evaluation_key(fold, k)
                 episodes_path = run.episodes(key.episodes)
                 results = read_episodes(episodes_path)
+                _check_labels(dataset, results.attrs, episodes_path)
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
                     embeddings = EmbeddingStore(run.embeddings, run.support_embeddings)
                 metrics, rows = evaluate_run(
@@ -291,6 +294,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "finetune_steps": request.finetune_steps,
         "iou_mode": request.iou_mode,
         "miou_classes": request.miou_classes,
+        "grasp_assignment": dataset.labels_config().get("grasp_assignment"),
         "heads": None if request.heads is None else str(request.heads),
         "heads_preset": None if heads is None else heads.preset.to_json(),
         "heads_collapsed": None if heads is None else heads.collapsed,
@@ -313,6 +317,23 @@ def _absent_warning(dataset: Dataset, absent: list[int]) -> str:
     names = dataset.class_names()
     listed = ", ".join(f"{c} ({names[c]})" if c in names else str(c) for c in absent)
     return f"no episode for class(es) {listed} of the split: each scores 0 in mIoU (PFENet's rule)"
+
+
+def _check_labels(dataset: Dataset, attrs: dict, path: Path) -> None:
+    """Refuse episodes sampled under other labels settings (OCID's grasp assignment) than the
+    reader's: which instances have grasps decides the test splits' episodes. Episodes written
+    before the setting was recorded count as OCID's former ``mask`` rule."""
+    stored = json.loads(str(attrs.get("labels", "{}")) or "{}")
+    wanted = dataset.labels_config()
+    if not stored and "grasp_assignment" in wanted:
+        stored = {"grasp_assignment": "mask"}  # OCID episodes from before the option: the mask rule
+    if stored != wanted:
+        shown = ", ".join(f"{k}={v}" for k, v in sorted(stored.items())) or "no labels settings"
+        raise ConfigError(
+            f"{path}: sampled with {shown}, but this reader reads "
+            f"{', '.join(f'{k}={v}' for k, v in sorted(wanted.items()))}; re-run score with the "
+            "same --grasp-assignment, or evaluate with the one the episodes were sampled with"
+        )
 
 
 def _stored_config(path: Path) -> dict:
