@@ -68,18 +68,7 @@ def decode_grasp(
     cx, cy = centroids[region]
     nearest = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
     gx, gy = int(xs[nearest]), int(ys[nearest])
-    theta = float(bins.angle_centre(int(np.argmax(angle_logits[:, gy, gx]))))
-    width_class = int(np.argmax(width_logits[1:, gy, gx])) + 1
-    width = float(bins.width_centre(width_class))
-    x, y = gx / grid.scale, gy / grid.scale
-    if bins.width_unit == "mm":
-        z = centre_depth(depth, x, y) if depth is not None else float("nan")
-        if not np.isfinite(z) and depth is not None and np.isfinite(depth).any():
-            z = float(np.nanmedian(depth))
-        width_px = float(mm_to_pixels(width, z, fx))
-    else:
-        width_px = width
-    return DecodedGrasp(np.array([x, y, theta, width_px, width_px / 2], np.float64), float(q[gy, gx]))
+    return _grasp_at(gx, gy, q, angle_logits, width_logits, grid, bins, depth, fx)
 
 
 def _grasp_at(
