@@ -49,6 +49,7 @@ def evaluate(
     finetune_steps: Annotated[int, typer.Option(help="Evaluate the episodes `score --finetune-steps N` wrote (0: the cached-embedding ones).")] = 0,
     iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons), raster (GG-CNN's pixel counting, unclipped as GG-CNN) or raster-clip (pixels clipped to the frame).")] = "exact",
     miou_classes: Annotated[str, typer.Option(help="mIoU over all the split's classes, one without episode scoring 0 (PFENet), or over the classes seen.")] = "all",
+    skipped_pairs: Annotated[str, typer.Option(help="Pairs OCID's enumeration skips for a grasp-less instance: COCO misses (GSMR-CNN) or drop them.")] = "miss",
     out: Annotated[Path | None, typer.Option("--out", "--output", help="Results folder (default: results/ beside the episodes in the cache).", show_default=False)] = None,
     report: Annotated[Path | None, typer.Option(help="Also write an HTML report here: metrics, per-class charts, pictures of sampled and worst episodes.")] = None,
     device: DeviceOpt = "cpu",
@@ -78,7 +79,7 @@ def evaluate(
     shot_list = parse_ints(shots, "shots")
     request = EvaluateRequest(
         reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
-        heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes,
+        heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes, skipped_pairs,
     )  # fmt: skip
     if heads is not None:
         warn_collapsed(heads)

@@ -11,7 +11,8 @@ each a (frame, instance) of that class. The rules (DATASETS.md):
   query itself;
 - for enumerated protocols (OCID object-wise, GSMR-CNN) there is one episode
   per (test image, test class present) pair, skipping a pair when an instance
-  of the class has no grasps; support mode ``same-image`` (GSMR's: the target
+  of the class has no grasps (``skipped_pairs`` lists those, for ``evaluate``
+  to count them as misses); support mode ``same-image`` (GSMR's: the target
   cropped from the query itself) or ``other-image`` (a different sequence).
 
 Sampled protocols draw ``n`` pairs from a seeded permutation of all usable
@@ -67,21 +68,8 @@ def sample_episodes(
         raise ConfigError(f"the number of episodes must be at least 1, got {n}")
     if n is None and not protocol.enumerate_pairs:
         raise ConfigError("this split samples episodes: give their number (-n / --episodes)")
-    wanted = None if classes is None else set(classes)
-    keys = index.keys  # sorted
-    scene_of = dict(zip(keys, index.scenes))
-    min_pixels = {k: protocol.min_area * p for k, p in zip(keys, index.pixels.tolist())}
-
-    # (query key, class) -> its instances; class -> support candidates (key, scene, instance)
-    pair_instances: dict[tuple[str, int], list] = defaultdict(list)
-    support_pool: dict[int, list[tuple[str, str, int]]] = defaultdict(list)
-    for key, infos in zip(keys, index.instances_of()):
-        for info in infos:
-            if wanted is not None and info.class_id not in wanted:
-                continue
-            pair_instances[(key, info.class_id)].append(info)
-            if info.area >= min_pixels[key]:
-                support_pool[info.class_id].append((key, scene_of[key], info.instance_id))
+    scene_of = dict(zip(index.keys, index.scenes))
+    pair_instances, support_pool, min_pixels = _pairs(index, classes, protocol)
 
     def supports_for(key: str, class_id: int) -> list[tuple[str, int]]:
         if protocol.support_mode == "same-image":
@@ -92,7 +80,7 @@ def sample_episodes(
     for (key, class_id), infos in sorted(pair_instances.items()):
         if sum(i.area for i in infos) < min_pixels[key]:
             continue
-        if protocol.require_grasps and any(i.n_grasps == 0 for i in infos):
+        if protocol.require_grasps and _graspless(infos):
             continue
         pool = supports_for(key, class_id)
         distinct_frames = len({k for k, _ in pool})
@@ -124,6 +112,51 @@ def sample_episodes(
             Episode(key, class_id, _draw_supports(rng, pool, shots, protocol.support_mode))
         )
     return episodes
+
+
+def skipped_pairs(
+    index: InstanceIndex,
+    classes: tuple[int, ...] | None,
+    protocol: EpisodeProtocol,
+) -> list[tuple[str, int]]:
+    """The (query key, class) pairs an enumerated protocol that requires grasps skips because
+    an instance of the class has no grasps (sorted; the same rules as :func:`sample_episodes`).
+
+    These are the pairs of the *full* enumeration: an episodes file holding a seeded subset
+    (``-n``) still gets every one of them. Protocols that sample pairs, or do not require
+    grasps, skip none.
+    """
+    if not (protocol.enumerate_pairs and protocol.require_grasps):
+        return []
+    pair_instances, _, min_pixels = _pairs(index, classes, protocol)
+    return [
+        (key, class_id)
+        for (key, class_id), infos in sorted(pair_instances.items())
+        if sum(i.area for i in infos) >= min_pixels[key] and _graspless(infos)
+    ]
+
+
+def _pairs(index: InstanceIndex, classes: tuple[int, ...] | None, protocol: EpisodeProtocol):
+    """(query key, class) -> its instances; class -> support candidates (key, scene, instance);
+    frame key -> the pixels a class must cover."""
+    wanted = None if classes is None else set(classes)
+    keys = index.keys  # sorted
+    scene_of = dict(zip(keys, index.scenes))
+    min_pixels = {k: protocol.min_area * p for k, p in zip(keys, index.pixels.tolist())}
+    pair_instances: dict[tuple[str, int], list] = defaultdict(list)
+    support_pool: dict[int, list[tuple[str, str, int]]] = defaultdict(list)
+    for key, infos in zip(keys, index.instances_of()):
+        for info in infos:
+            if wanted is not None and info.class_id not in wanted:
+                continue
+            pair_instances[(key, info.class_id)].append(info)
+            if info.area >= min_pixels[key]:
+                support_pool[info.class_id].append((key, scene_of[key], info.instance_id))
+    return pair_instances, support_pool, min_pixels
+
+
+def _graspless(infos) -> bool:
+    return any(i.n_grasps == 0 for i in infos)
 
 
 def _draw_supports(

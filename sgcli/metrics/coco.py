@@ -2,7 +2,8 @@
 
 Each episode is its own COCO image: its ground truth is every instance of the
 episode's class in the query frame, and it has one detection, the chosen
-mask, scored by the classifier's similarity. Both files are written as JSON
+mask, scored by the classifier's similarity. A pair the episodes skipped
+(``add_missed``) is an image with ground truth and no detection. Both files are written as JSON
 next to the results (``coco_gt.json``, ``coco_results.json``) so that anyone
 can rerun COCOeval on them; :func:`coco_metrics` is exactly that run.
 """
@@ -59,6 +60,12 @@ class CocoCollector:
                     "score": float(score),
                 }
             )
+
+    def add_missed(self, query: str, class_id: int, gt_masks: list[np.ndarray]) -> None:
+        """A pair the episodes skipped (GSMR-CNN's grasp-less instance): its own image with its
+        ground truth and no detection, so that AP and AR count it as a miss."""
+        if gt_masks:
+            self.add(query, class_id, gt_masks, None, 0.0)
 
     def ground_truth(self) -> dict:
         categories = [{"id": c, "name": self.class_names.get(c, str(c))} for c in sorted(self.classes)]

@@ -8,6 +8,11 @@ For each (fold, shots) it reads the episodes file of ``score``, and per episode:
 - with heads: the heads run on the query's depth and the chosen candidate's
   heatmap, the decoded grasp is tested against the ground-truth grasps of the
   class's instances (A_sem, A_semGR);
+- the (query, class) pairs an enumerated protocol skipped for a grasp-less
+  instance (OCID's test splits, ``skipped_pairs``) enter the COCO ground truth
+  with no detection, GSMR-CNN's misses (``skipped_pairs="miss"``, the default;
+  ``"drop"`` leaves them out); mIoU, FB-IoU and A_sem / A_semGR stay over the
+  scored episodes;
 - with a multi-instance threshold: "target present" precision and recall,
   against negative episodes (the same supports, a query without the class).
 
@@ -19,13 +24,13 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from sgcli.datasets.base import Dataset
-from sgcli.datasets.episodes import negative_episodes
+from sgcli.datasets.episodes import negative_episodes, skipped_pairs
 from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError
 from sgcli.fewshot.calibrate import best_similarity
@@ -45,6 +50,9 @@ from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
 from sgcli.structures.progress import Progress
 from sgcli.structures.proposals import soft_heatmap
+
+#: what ``evaluate`` does with the pairs an enumerated protocol skipped for a grasp-less instance
+SKIPPED_PAIRS = ("miss", "drop")
 
 
 @dataclass(frozen=True)
@@ -66,6 +74,8 @@ class EvaluateRequest:
     support_mode: str | None = None  # None: the split's protocol
     finetune_steps: int = 0  # evaluate the episodes `score --finetune-steps N` wrote
     miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
+    # pairs the enumeration skipped for a grasp-less instance: COCO misses (GSMR-CNN) or left out
+    skipped_pairs: str = "miss"
 
     @property
     def run(self) -> RunLayout:
@@ -86,7 +96,7 @@ class EvaluateRequest:
         heads = None if self.heads is None else Path(self.heads).stem
         return self.run.results(
             self.split, self.seed, self.mode, self.finetune_steps, heads, self.iou_mode, self.out,
-            self.miou_classes,
+            self.miou_classes, self.skipped_pairs,
         )
 
 
@@ -141,8 +151,16 @@ def evaluate_run(
     index=None,
     progress: Progress | None = None,
     miou_classes: str = "all",
+    skipped: list[tuple[str, int]] = (),
+    skipped_mode: str = "miss",
 ) -> tuple[RunMetrics, list[dict]]:
-    """Metrics and per-episode rows of one episodes file."""
+    """Metrics and per-episode rows of one episodes file.
+
+    ``skipped``: the (query, class) pairs the enumeration skipped (``skipped_pairs``); with
+    ``skipped_mode="miss"`` each is a COCO image with its ground truth and no detection.
+    """
+    if skipped_mode not in SKIPPED_PAIRS:
+        raise ValueError(f"skipped_mode must be one of {SKIPPED_PAIRS}, got {skipped_mode!r}")
     start = time.perf_counter()
     ious = IoUAccumulator()
     grasps, rule, oracle = GraspAccumulator(), GraspAccumulator(), GraspAccumulator()
@@ -200,6 +218,11 @@ def evaluate_run(
         rows.append(record)
         if progress is not None:
             progress(i + 1, len(results.episodes))
+    if skipped_mode == "miss":
+        for query, class_id in skipped:
+            frame = dataset.load(query)
+            masks = [frame.instance_mask(j) for j, c in frame.instance_classes.items() if c == class_id]
+            coco.add_missed(query, class_id, masks)
     gt_path, dt_path = coco.write(coco_folder)
     ap = coco_metrics(gt_path, dt_path)
     fold = int(results.attrs.get("fold", -1))
@@ -228,6 +251,8 @@ def evaluate_run(
         a_sem_gr_oracle=oracle.a_sem_gr() if heads is not None else None,
         extra={"support_mode": str(results.attrs.get("support_mode", "")), "coco_gt": str(gt_path), "coco_results": str(dt_path)},
     )
+    metrics.extra["skipped_pairs"] = skipped_mode
+    metrics.extra["skipped_pair_count"] = len(skipped)
     metrics.extra["absent_classes"] = absent
     metrics.extra["warnings"] = [_absent_warning(dataset, absent)] if absent else []
     threshold = float(results.attrs.get("threshold", math.nan))
@@ -256,6 +281,8 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     for fold in request.folds:  # every name is valid before any work
         for k in request.shots:
             request.evaluation_key(fold, k)
+    if request.skipped_pairs not in SKIPPED_PAIRS:
+        raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
     heads = HeadsCheckpoint.load(request.heads) if request.heads is not None else None
     runs = []
     with open_candidates(run.candidates) as candidates:
@@ -269,10 +296,12 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                 _check_labels(dataset, results.attrs, episodes_path)
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
                     embeddings = EmbeddingStore(run.embeddings, run.support_embeddings)
+                skipped = _skipped(dataset, request.split, fold, index, results.attrs)
                 metrics, rows = evaluate_run(
-                    dataset, results, candidates, heads, run.coco(key.episodes, request.out),
+                    dataset, results, candidates, heads,
+                    run.coco(key.episodes, request.out, request.skipped_pairs),
                     request.iou_mode, request.device, request.seed, embeddings, index, progress,
-                    request.miou_classes,
+                    request.miou_classes, skipped, request.skipped_pairs,
                 )  # fmt: skip
                 rows_path = run.episode_rows(key, request.out)
                 atomic_write_text(rows_path, "".join(json.dumps(r) + "\n" for r in rows))
@@ -294,6 +323,8 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "finetune_steps": request.finetune_steps,
         "iou_mode": request.iou_mode,
         "miou_classes": request.miou_classes,
+        "skipped_pairs": request.skipped_pairs,
+        "skipped_pair_count": sum(r.extra["skipped_pair_count"] for r in runs),
         "grasp_assignment": dataset.labels_config().get("grasp_assignment"),
         "heads": None if request.heads is None else str(request.heads),
         "heads_preset": None if heads is None else heads.preset.to_json(),
@@ -311,6 +342,16 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     atomic_write_text(json_path, json.dumps(summary, indent=2))
     atomic_write_text(md_path, markdown_report(dataset.name, request.split, run_rows, config))
     return runs, json_path
+
+
+def _skipped(dataset: Dataset, split: str, fold: int | None, index, attrs: dict) -> list[tuple[str, int]]:
+    """The pairs the split's protocol (with the episodes' support mode and area) skips for a
+    grasp-less instance: those of the full enumeration, even for a seeded ``-n`` subset."""
+    protocol = dataset.episode_protocol(split)
+    changes = {"support_mode": str(attrs.get("support_mode") or protocol.support_mode)}
+    if math.isfinite(float(attrs.get("min_area", math.nan))):
+        changes["min_area"] = float(attrs["min_area"])
+    return skipped_pairs(index, dataset.split_spec(split, fold).classes, replace(protocol, **changes))
 
 
 def _absent_warning(dataset: Dataset, absent: list[int]) -> str:

@@ -23,8 +23,8 @@ settings (heads, IoU mode), an *evaluation tag*
 ``<episodes tag>[+<heads stem>][+raster|+raster-clip]``:
 
     results/episodes-<evaluation tag>.jsonl    per-episode rows
-    results/coco-<episodes tag>/coco_gt.json, coco_results.json
-    results/results-<split>[-same-image][-ft<N>]-s<seed>[+<heads stem>][+raster|+raster-clip][+miou-seen].json / .md
+    results/coco-<episodes tag>[+skipped-drop]/coco_gt.json, coco_results.json
+    results/results-<split>[-same-image][-ft<N>]-s<seed>[+<heads stem>][+raster|+raster-clip][+miou-seen][+skipped-drop].json / .md
 
 and an HTML report goes where the user says. Optional parts are left out at
 their defaults so that ``make demo``'s files keep short names. Split names
@@ -264,9 +264,10 @@ class RunLayout:
     def episode_rows(self, key: EvaluationKey, out: Path | None = None) -> Path:
         return self.results_folder(out) / f"episodes-{key.tag}.jsonl"
 
-    def coco(self, key: EpisodesKey, out: Path | None = None) -> Path:
-        """The folder of a run's ``coco_gt.json`` and ``coco_results.json``."""
-        return self.results_folder(out) / f"coco-{key.tag}"
+    def coco(self, key: EpisodesKey, out: Path | None = None, skipped_pairs: str = "miss") -> Path:
+        """The folder of a run's ``coco_gt.json`` and ``coco_results.json``; skipped pairs
+        dropped from the ground truth (not GSMR-CNN's misses) add ``+skipped-drop``."""
+        return self.results_folder(out) / f"coco-{key.tag}{_skipped_suffix(skipped_pairs)}"
 
     def results(
         self,
@@ -278,16 +279,18 @@ class RunLayout:
         iou_mode: str = "exact",
         out: Path | None = None,
         miou_classes: str = "all",
+        skipped_pairs: str = "miss",
     ) -> tuple[Path, Path]:
         """The results JSON and Markdown of one ``evaluate`` call (all its folds and shots);
-        ``miou_classes`` other than PFENet's ``all`` adds ``+miou-<it>``."""
+        ``miou_classes`` other than PFENet's ``all`` adds ``+miou-<it>``, ``skipped_pairs``
+        other than GSMR-CNN's ``miss`` adds ``+skipped-<it>``."""
         probe = EvaluationKey(
             EpisodesKey(split, None, 1, seed, support_mode, finetune_steps), heads, iou_mode
         )
         mode = "" if support_mode == DEFAULT_SUPPORT_MODE else f"-{support_mode}"
         ft = f"-ft{finetune_steps}" if finetune_steps else ""
         classes = "" if miou_classes == "all" else f"+miou-{check_component('mIoU classes', miou_classes)}"
-        stem = f"results-{split}{mode}{ft}-s{seed}{probe.suffix}{classes}"
+        stem = f"results-{split}{mode}{ft}-s{seed}{probe.suffix}{classes}{_skipped_suffix(skipped_pairs)}"
         folder = self.results_folder(out)
         return folder / f"{stem}.json", folder / f"{stem}.md"
 
@@ -303,3 +306,9 @@ class RunLayout:
             if evaluation.episodes == key:
                 found.append((evaluation, path))
         return sorted(found, key=lambda item: item[1].stat().st_mtime_ns, reverse=True)
+
+
+def _skipped_suffix(skipped_pairs: str) -> str:
+    if skipped_pairs == "miss":
+        return ""
+    return f"+skipped-{check_component('skipped pairs', skipped_pairs)}"

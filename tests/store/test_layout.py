@@ -18,6 +18,7 @@ MODES = ("other-image", "same-image")
 FINETUNE = (0, 20)
 HEADS = (None, "heads-cpu", "heads-paper-gt-object-train")
 IOU_MODES = ("exact", "raster", "raster-clip")
+SKIPPED = ("miss", "drop")
 
 
 def episodes_keys():
@@ -41,10 +42,13 @@ def test_evaluation_files_round_trip_and_are_unique():
     assert len(rows) == len(keys)
     for key in keys:
         assert EvaluationKey.parse_tag(layout.episode_rows(key).stem.removeprefix("episodes-")) == key
-    # COCO files depend on the episodes only (heads and IoU mode change no mask).
-    assert len({layout.coco(e) for e in episodes_keys()}) == len(list(episodes_keys()))
+    # COCO files depend on the episodes and on the skipped pairs (heads and IoU mode change no mask).
+    coco = {layout.coco(e, None, s) for e in episodes_keys() for s in SKIPPED}
+    assert len(coco) == 2 * len(list(episodes_keys()))
     # One results file per evaluate call's settings; distinct settings, distinct files.
-    settings = list(itertools.product(SPLITS, SEEDS, MODES, FINETUNE, HEADS, IOU_MODES, (None,), ("all", "seen")))
+    settings = list(
+        itertools.product(SPLITS, SEEDS, MODES, FINETUNE, HEADS, IOU_MODES, (None,), ("all", "seen"), SKIPPED)
+    )
     results = {layout.results(*s) for s in settings}
     assert len(results) == len(settings)
     assert all(j.suffix == ".json" and m.suffix == ".md" and j.stem == m.stem for j, m in results)
@@ -97,3 +101,17 @@ def test_evaluated_rows_are_found_for_their_episodes_only(tmp_path):
     found = run.evaluated_rows(same)
     assert sorted(k.heads or "" for k, _ in found) == ["", "heads-cpu"]
     assert all(k.episodes == same for k, _ in found)
+
+
+def test_skipped_pairs_dropped_are_named_apart():
+    run = CacheLayout(Path("cache"), "ocid").run("classic", "handcrafted")
+    key = EpisodesKey("object", None, 1, 0, "same-image")
+    json_path, md = run.results("object", 0, "same-image")
+    assert json_path.name == "results-object-same-image-s0.json"  # GSMR-CNN's misses: the default name
+    assert run.results("object", 0, "same-image", skipped_pairs="miss") == (json_path, md)
+    dropped, _ = run.results("object", 0, "same-image", miou_classes="seen", skipped_pairs="drop")
+    assert dropped.name == "results-object-same-image-s0+miou-seen+skipped-drop.json"
+    assert run.coco(key).name == "coco-object-1shot-s0-same-image"
+    assert run.coco(key, None, "drop").name == "coco-object-1shot-s0-same-image+skipped-drop"
+    with pytest.raises(ConfigError):
+        run.results("object", 0, skipped_pairs="../x")
