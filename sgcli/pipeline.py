@@ -298,8 +298,8 @@ class Pipeline:
             rects = metric_openings(rects, camera, frame.depth, K, masks[chosen], plane)
             camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
             widths = np.where(camera.valid, camera.width, np.inf)[1:]
-            rects = rects[np.concatenate([[0], 1 + np.argsort(widths, kind="stable")])]
-            camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
+            order = np.concatenate([[0], 1 + np.argsort(widths, kind="stable")])
+            rects, camera = rects[order], camera.take(order)
         fits = camera.valid & (camera.width <= self.max_opening)
         if fits.any():
             pick = int(np.flatnonzero(fits)[0])

@@ -96,51 +96,11 @@ def frame(synth_dataset) -> Frame:
 
 def tiny_sam_b(seed: int = 0):
     """A tiny SAM whose encoder has vit_b's width (768, so a checkpoint reads as vit_b): one block."""
-    from segment_anything.modeling import (
-        ImageEncoderViT,
-        MaskDecoder,
-        PromptEncoder,
-        Sam,
-        TwoWayTransformer,
-    )
+    from tests.segment.test_sam import tiny_sam
 
-    from tests.segment.test_sam import shape_sam
-
-    torch.manual_seed(seed)
-    size, dim = 256, 64
-    encoder = ImageEncoderViT(
-        img_size=size,
-        patch_size=16,
-        embed_dim=768,
-        depth=1,
-        num_heads=2,
-        mlp_ratio=0.25,
-        out_chans=dim,
-        qkv_bias=True,
-        norm_layer=partial(torch.nn.LayerNorm, eps=1e-6),
-        use_rel_pos=True,
-        window_size=4,
-        global_attn_indexes=(),
+    return tiny_sam(
+        256, 64, seed, encoder_dim=768, encoder_depth=1, mlp_ratio=0.25, global_attn_indexes=(), mask_in_chans=8
     )
-    sam = Sam(
-        image_encoder=encoder,
-        prompt_encoder=PromptEncoder(
-            embed_dim=dim,
-            image_embedding_size=(size // 16, size // 16),
-            input_image_size=(size, size),
-            mask_in_chans=8,
-        ),
-        mask_decoder=MaskDecoder(
-            num_multimask_outputs=3,
-            transformer=TwoWayTransformer(
-                depth=2, embedding_dim=dim, mlp_dim=32, num_heads=1, attention_downsample_rate=1
-            ),
-            transformer_dim=dim,
-            iou_head_depth=3,
-            iou_head_hidden_dim=32,
-        ),
-    ).eval()
-    return shape_sam(sam)
 
 
 @pytest.fixture(scope="module")

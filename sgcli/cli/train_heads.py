@@ -81,5 +81,6 @@ def train_heads_command(
         best = checkpoint.best_epoch.get(head)
         console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, best held-out epoch {best}")
     console.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}")
-    if checkpoint.warning():
-        err_console.print(f"warning: {checkpoint.warning()}", highlight=False, soft_wrap=True, markup=False)
+    warning = checkpoint.warning()
+    if warning:
+        err_console.print(f"warning: {warning}", highlight=False, soft_wrap=True, markup=False)

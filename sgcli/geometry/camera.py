@@ -293,6 +293,14 @@ class CameraGrasps:
     def __len__(self) -> int:
         return len(self.width)
 
+    def take(self, order: np.ndarray) -> CameraGrasps:
+        """The grasps at indices ``order``, in that order (each grasp is reprojected on its own,
+        so this equals reprojecting the reordered rectangles)."""
+        return CameraGrasps(
+            self.position[order], self.width[order], self.depth[order], self.closing[order],
+            self.approach[order], self.valid[order],
+        )  # fmt: skip
+
 
 def _check_intrinsics(K: np.ndarray) -> np.ndarray:
     K = np.asarray(K, dtype=np.float64)

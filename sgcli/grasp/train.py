@@ -50,7 +50,8 @@ KEEP = ("last", "best")
 
 def split_held_out(samples: list[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
     """(training, held-out) samples: a seeded ``fraction`` of the frames (at least one when there
-    are two or more), so that no held-out frame is trained on."""
+    are two or more), so that no held-out frame is trained on. With a single frame (or fraction
+    0) nothing can be held out: the figures are then taken on a tenth of the training samples."""
     keys = sorted({s.key for s in samples})
     if not 0 <= fraction < 1:
         raise ConfigError(f"validation fraction {fraction}: choose a value in [0, 1)")
@@ -225,6 +226,7 @@ def train_heads(
     source = candidates if heatmap == "candidate" else None
     data = HeadsData(dataset, train_samples, source, bins, preset.long_side, True, seed)
     validation = HeadsData(dataset, held_out, source, bins, preset.long_side, False, seed)
+    held_out_items = [validation[i] for i in range(len(validation))]  # no augmentation: built once
     weights = {
         "quality": None
         if preset.quality_foreground_weight == 1.0
@@ -275,7 +277,7 @@ def train_heads(
             checkpoint.optimizer[head] = optim.state_dict()
             checkpoint.epochs[head] = epoch + 1
             checkpoint.losses.setdefault(head, []).append(total / max(count, 1))
-            figures, collapse = head_figures(net, head, [validation[i] for i in range(len(validation))], torch_device)
+            figures, collapse = head_figures(net, head, held_out_items, torch_device)
             history = checkpoint.validation.setdefault(head, [])
             history.append(figures)
             best = checkpoint.best_epoch.get(head)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sgcli.grasp.decode import PEAK_FRACTION
+from sgcli.grasp.decode import PEAK_FRACTION, softmax
 
 FLAT_SPREAD = 1e-4
 
@@ -46,8 +46,7 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
         target = item[target_index].numpy()
         logits = _logits(net, inputs, device)
         if head == "quality":
-            z = logits - logits.max(axis=0, keepdims=True)
-            p = np.exp(z)[1] / np.exp(z).sum(axis=0)
+            p = softmax(logits)[1]
             spreads.append(float(p.std()))
             peak = p >= PEAK_FRACTION * p.max()
             ys, xs = np.nonzero(peak)

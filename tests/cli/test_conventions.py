@@ -31,7 +31,8 @@ def test_every_command_shows_the_shared_options():
         assert "--quiet" in result.output and "--debug" in result.output, command
     for command in (["score"], ["train-heads"], ["evaluate"], ["show"], ["grasp"]):
         text = invoke([*command, "--help"], env={"COLUMNS": "200"}).output
-        assert "--embedder" in text and "--out" in text or command == ["score"], command
+        assert "--embedder" in text, command
+        assert "--out" in text or command == ["score"], command  # score writes into the cache only
     grasp_help = invoke(["grasp", "--help"], env={"COLUMNS": "200"}).output
     assert "--supports-dir" in grasp_help and "SGCLI_SUPPORTS" in grasp_help
     add_help = invoke(["support", "add", "--help"], env={"COLUMNS": "200"}).output
@@ -48,6 +49,13 @@ def test_an_option_of_another_backend_is_refused(synth_root, tmp_path):
 
 
 def test_old_option_names_still_work(synth_root, tmp_path):
-    assert invoke(["--quiet", "propose", "graspnet", "--root", synth_root, "--cache", tmp_path, "--limit", 4]).exit_code == 0
-    result = invoke(["--quiet", "score", "graspnet", "--root", synth_root, "--cache", tmp_path, "--split", "seen", "-n", 3, "--scorer", "handcrafted", "--limit-frames"])
+    common = ["--root", synth_root, "--cache", tmp_path]
+    assert invoke(["--quiet", "propose", "graspnet", *common]).exit_code == 0
+    result = invoke(["--quiet", "score", "graspnet", *common, "--split", "seen", "-n", 3, "--scorer", "handcrafted"])
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "results"
+    result = invoke(["--quiet", "evaluate", "graspnet", *common, "--split", "seen", "--scorer", "handcrafted", "--output", out])
+    assert result.exit_code == 0, result.output
+    assert (out / "results-seen-s0.json").is_file()  # --output is --out
+    result = invoke(["--quiet", "score", "graspnet", *common, "--split", "seen", "--limit-frames", 3])
     assert result.exit_code == 2  # an unknown option is still an error

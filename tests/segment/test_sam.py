@@ -174,30 +174,42 @@ def shape_sam(
     return sam
 
 
-def tiny_sam(img_size: int = 256, dim: int = 128, seed: int = 0) -> Sam:
-    """A small SAM (2-block ViT encoder, 2-layer decoder of width ``dim``), seeded, shaped."""
+def tiny_sam(
+    img_size: int = 256,
+    dim: int = 128,
+    seed: int = 0,
+    *,
+    encoder_dim: int = 32,
+    encoder_depth: int = 2,
+    mlp_ratio: float = 2.0,
+    global_attn_indexes: tuple[int, ...] = (1,),
+    mask_in_chans: int = 16,
+) -> Sam:
+    """A small SAM (2-block ViT encoder, 2-layer decoder of width ``dim``), seeded, shaped.
+
+    ``encoder_dim=768`` gives an encoder of vit_b's width, so its checkpoint reads as vit_b."""
     torch.manual_seed(seed)
     grid = img_size // 16
     sam = Sam(
         image_encoder=ImageEncoderViT(
             img_size=img_size,
             patch_size=16,
-            embed_dim=32,
-            depth=2,
+            embed_dim=encoder_dim,
+            depth=encoder_depth,
             num_heads=2,
-            mlp_ratio=2.0,
+            mlp_ratio=mlp_ratio,
             out_chans=dim,
             qkv_bias=True,
             norm_layer=partial(torch.nn.LayerNorm, eps=1e-6),
             use_rel_pos=True,
             window_size=4,
-            global_attn_indexes=(1,),
+            global_attn_indexes=global_attn_indexes,
         ),
         prompt_encoder=PromptEncoder(
             embed_dim=dim,
             image_embedding_size=(grid, grid),
             input_image_size=(img_size, img_size),
-            mask_in_chans=16,
+            mask_in_chans=mask_in_chans,
         ),
         mask_decoder=MaskDecoder(
             num_multimask_outputs=3,
