@@ -209,13 +209,13 @@ class Pipeline:
         self.finger_depth = float(finger_depth)
 
     def prototype(self, supports: list[SupportPicture]) -> np.ndarray:
-        """(D,) unit prototype of the supports."""
+        """(D,) unit prototype of the supports (the normalised mean of their raw features, as PMF)."""
         if not supports:
             raise DataError("no support picture given; pass at least one --support")
         features = []
         for s in supports:
             crops, masks = masked_crops(s.rgb, s.mask[None], self.embedder.input_size, self.crop_config)
-            features.append(self.embedder.embed(crops, masks)[0])
+            features.append(self.embedder.embed_raw(crops, masks)[0])  # PMF averages raw features
         return prototype(np.stack(features))
 
     def propose(self, frame: Frame) -> Proposals:

@@ -46,6 +46,14 @@ class Embedder(ABC):
             (N, D) float32, each row of unit L2 norm.
         """
 
+    def embed_raw(self, crops: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """Features before the L2 norm (what PMF's prototype averages); same arguments as ``embed``.
+
+        An embedder whose feature is a unit vector by construction (the
+        handcrafted one) keeps this default: its raw feature is its unit feature.
+        """
+        return self.embed(crops, masks)
+
 
 def l2_normalise(features: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     """Rows scaled to unit L2 norm (zero rows stay zero)."""

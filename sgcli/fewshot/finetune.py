@@ -87,9 +87,9 @@ def finetuned(
     model.train()
     with torch.enable_grad():
         for _ in range(config.steps):
-            features = F.normalize(model(x), dim=-1)
-            prototypes = torch.cat([features[:k].mean(0, keepdim=True), features[k:]])
-            prototypes = F.normalize(prototypes, dim=-1)
+            # PMF's prototype: the mean of raw features, normalised by the cosine classifier
+            features = model(x)
+            prototypes = F.normalize(torch.cat([features[:k].mean(0, keepdim=True), features[k:]]), dim=-1)
             queries = F.normalize(model(_augment(x, generator)), dim=-1)
             logits = config.scale * (queries @ prototypes.T + bias)
             loss = F.cross_entropy(logits, labels)

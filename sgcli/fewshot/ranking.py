@@ -1,10 +1,17 @@
 """The inverted few-shot classifier (PMF with roles swapped, METHOD.md section 1.3).
 
-The k support embeddings form ONE prototype (their mean); every candidate
-mask of the query is a "class"; the candidate whose embedding has the highest
+The k support embeddings form ONE prototype; every candidate mask of the
+query is a "class"; the candidate whose embedding has the highest
 cosine similarity to the prototype is chosen. PMF's ProtoNet logit is
 ``scale * (cos + bias)``, a monotone map of the cosine, so ranking by cosine
 is ranking by PMF's logit.
+
+The prototype follows PMF's ProtoNet (``models/protonet.py``): the mean of the
+supports' raw backbone features, L2-normalised afterwards by its cosine
+classifier. For one shot that is the support's unit feature; for five, a
+support with a larger feature norm weighs more than in a mean of unit vectors.
+The caches keep each support's unit feature and its raw norm
+(``sgcli.store.embeddings``), so the raw feature is ``unit * norm``.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ TOP_K = 5
 
 
 def prototype(support_features: np.ndarray) -> np.ndarray:
-    """(k, D) unit features -> (D,) unit prototype (the normalised mean)."""
+    """(k, D) raw support features -> (D,) unit prototype: their mean, normalised (PMF)."""
     mean = np.asarray(support_features, np.float32).mean(axis=0)
     return mean / max(float(np.linalg.norm(mean)), 1e-12)
 

@@ -407,6 +407,9 @@ class _VitEmbedder(Embedder):
         return {"name": self.name, "arch": self.arch, "input_size": self.input_size, **self._digest}
 
     def embed(self, crops: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        return l2_normalise(self.embed_raw(crops, masks))
+
+    def embed_raw(self, crops: np.ndarray, masks: np.ndarray) -> np.ndarray:
         # The crops are already masked (background black); the masks are not needed.
         crops = np.asarray(crops)
         s = self.input_size
@@ -425,7 +428,7 @@ class _VitEmbedder(Embedder):
                 x = (x - self._mean) / self._std
                 feats = self.model(x)
                 out[start : start + len(batch)] = feats.float().cpu().numpy()
-        return l2_normalise(out)
+        return out
 
 
 def _arch_of(state: dict[str, torch.Tensor]) -> str | None:

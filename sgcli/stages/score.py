@@ -24,7 +24,7 @@ from sgcli.datasets.base import Dataset
 from sgcli.datasets.episodes import negative_episodes, split_episodes
 from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError, DataError, SgcliError
-from sgcli.fewshot.base import Embedder
+from sgcli.fewshot.base import Embedder, l2_normalise
 from sgcli.fewshot.calibrate import Calibration, best_similarity, calibrate
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.finetune import FinetuneConfig
@@ -130,9 +130,9 @@ def embed_split(
                 instance_ids = sorted(i for i in frame.instance_classes if frame.instance_mask(i).any())
                 if need_supports:
                     masks.extend(frame.instance_mask(j) for j in instance_ids)
-                features = _embed(embedder, frame.rgb, masks, crop_config)
+                features = _embed(embedder, frame.rgb, masks, crop_config, raw=True)
                 if need_candidates:
-                    writer.append_candidates(key, features[:n_candidates])
+                    writer.append_candidates(key, l2_normalise(features[:n_candidates]))
                 if need_supports:
                     writer.append_supports(key, instance_ids, features[n_candidates:])
                 frames += 1
@@ -146,11 +146,14 @@ def embed_split(
     return frames, crops
 
 
-def _embed(embedder: Embedder, rgb: np.ndarray, masks: list[np.ndarray], crop_config: CropConfig) -> np.ndarray:
+def _embed(
+    embedder: Embedder, rgb: np.ndarray, masks: list[np.ndarray], crop_config: CropConfig, raw: bool = False
+) -> np.ndarray:
+    """Unit features of the masked crops (``raw``: before the L2 norm, what a prototype averages)."""
     if not masks:
         return np.zeros((0, embedder.dim), np.float32)
     crops, crop_masks = masked_crops(rgb, np.stack(masks), embedder.input_size, crop_config)
-    return embedder.embed(crops, crop_masks)
+    return (embedder.embed_raw if raw else embedder.embed)(crops, crop_masks)
 
 
 def cached_features(embeddings: EmbeddingStore):
@@ -187,7 +190,7 @@ def finetuned_features(
         query = dataset.load(episode.query)
         rles = candidates.rles(episode.query)
         masks = list(rle_utils.decode(rles)) if rles else []
-        return tuned.embed(np.stack(support_crops), np.ones((len(support_crops), size, size), bool)), _embed(
+        return tuned.embed_raw(np.stack(support_crops), np.ones((len(support_crops), size, size), bool)), _embed(
             tuned, query.rgb, masks, crop_config
         )
 

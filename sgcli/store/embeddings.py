@@ -6,9 +6,11 @@ Two ragged tables (``sgcli.store.ragged``) written side by side by ``score``:
   ``frames/key``, ``frames/start`` and ``embedding`` (n, D) float16, unit L2
   norm; the rows of a frame are its candidates in the candidates file's order
   (row j of the frame = candidate row ``candidates.rows_of(key).start + j``).
-- ``supports-<embedder>.h5``: per frame, ``instance_id`` and ``embedding`` of
-  every labelled instance, from its ground-truth mask (what a support
-  contributes); independent of the segmentator.
+- ``supports-<embedder>.h5``: per frame, ``instance_id``, ``embedding`` (unit,
+  float16) and ``norm`` (float32, the raw feature's L2 norm) of every labelled
+  instance, from its ground-truth mask (what a support contributes);
+  independent of the segmentator. The norm is kept because PMF's prototype
+  averages raw features (``sgcli.fewshot.ranking.prototype``).
 
 Embeddings depend only on the frame, never on the episode: every episode
 set, shot count and seed reuses them (a matrix product per episode).
@@ -26,7 +28,7 @@ from sgcli.store.config_hash import canonical_json, config_hash
 from sgcli.store.ragged import Column, RaggedTable, RaggedWriter, table_files
 
 CANDIDATE_SCHEMA = "sgcli.embeddings/1"
-SUPPORT_SCHEMA = "sgcli.supports/1"
+SUPPORT_SCHEMA = "sgcli.supports/2"  # /2: the raw norm of each feature
 
 
 def _attrs(schema: str, dataset: str, embedder: str, config: dict) -> dict:
@@ -63,7 +65,11 @@ class EmbeddingWriter:
         try:
             self.supports = RaggedWriter(
                 support_path,
-                [Column("instance_id", np.int32), Column("embedding", np.float16, (dim,))],
+                [
+                    Column("instance_id", np.int32),
+                    Column("embedding", np.float16, (dim,)),
+                    Column("norm", np.float32),
+                ],
                 _attrs(SUPPORT_SCHEMA, dataset, embedder, support_config),
                 force,
             )
@@ -79,12 +85,18 @@ class EmbeddingWriter:
         """(n, D) features of a frame's candidates, in the candidates file's row order."""
         self.candidates.append(key, {}, {"embedding": np.asarray(features, np.float16)}, len(features))
 
-    def append_supports(self, key: str, instance_ids, features: np.ndarray) -> None:
-        """(m, D) features of a frame's labelled instances."""
+    def append_supports(self, key: str, instance_ids, raw_features: np.ndarray) -> None:
+        """(m, D) raw features of a frame's labelled instances (stored as unit feature + norm)."""
+        raw = np.asarray(raw_features, np.float32).reshape(len(instance_ids), -1)
+        norms = np.linalg.norm(raw, axis=1)
         self.supports.append(
             key,
             {},
-            {"instance_id": np.asarray(instance_ids, np.int32), "embedding": np.asarray(features, np.float16)},
+            {
+                "instance_id": np.asarray(instance_ids, np.int32),
+                "embedding": (raw / np.maximum(norms, 1e-12)[:, None]).astype(np.float16),
+                "norm": norms.astype(np.float32),
+            },
             len(instance_ids),
         )
 
@@ -110,7 +122,7 @@ class EmbeddingStore:
         with RaggedTable(table_files(support_path)) as table:
             self.support_attrs = table.attrs
             ids = table.read("instance_id")
-            embedding = table.read("embedding").astype(np.float32)
+            embedding = table.read("embedding").astype(np.float32) * table.read("norm")[:, None]
             start = table.start
             self.support_row = {
                 f"{key}#{int(ids[r])}": r for i, key in enumerate(table.keys) for r in range(start[i], start[i + 1])
@@ -125,5 +137,5 @@ class EmbeddingStore:
         return self.candidate_embedding[self.candidate_start[i] : self.candidate_start[i + 1]]
 
     def support(self, key: str, instance_id: int) -> np.ndarray:
-        """(D,) float32 feature of one ground-truth instance."""
+        """(D,) float32 raw feature of one ground-truth instance (unit feature x raw norm)."""
         return self.support_embedding[self.support_row[f"{key}#{instance_id}"]]

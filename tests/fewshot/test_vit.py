@@ -15,6 +15,7 @@ import torch
 from timm.layers import resample_abs_pos_embed
 
 from sgcli.errors import ConfigError, SgcliError
+from sgcli.fewshot.crops import masked_crops
 from sgcli.fewshot.vit import (
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -350,3 +351,69 @@ def test_bad_device_and_batch(files):
         PmfEmbedder(VitConfig(files["pmf"], device="gpu0"))
     with pytest.raises(ConfigError, match="--batch-size"):
         PmfEmbedder(VitConfig(files["pmf"], batch_size=0))
+
+
+# ---- the 5-shot prototype (PMF's ProtoNet: mean of raw features, normalised after) -------------
+
+
+def _raw_reference(model: torch.nn.Module, crops: np.ndarray) -> np.ndarray:
+    x = torch.from_numpy(crops).permute(0, 3, 1, 2).float() / 255.0
+    x = (x - torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)) / torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    with torch.no_grad():
+        return model(x).numpy()
+
+
+def test_raw_features_are_the_backbone_output(pmf128, reference_state):
+    crops, masks = _crops(128, n=3)
+    expected = _raw_reference(_reference_model(reference_state, 128), crops)
+    raw = pmf128.embed_raw(crops, masks)
+    np.testing.assert_allclose(raw, expected, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(pmf128.embed(crops, masks), expected / np.linalg.norm(expected, axis=1, keepdims=True), atol=1e-5)
+
+
+def test_five_shot_prototype_averages_raw_features(files, tmp_path):
+    """Score's caches and the robot pipeline both give PMF's prototype, not a mean of unit vectors."""
+    from sgcli.fewshot.ranking import prototype
+    from sgcli.pipeline import Pipeline
+    from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
+    from sgcli.structures.supports import SupportPicture
+
+    # Five supports whose raw norms differ (a dark, a mid-grey, a noisy... picture): the two means differ.
+    rng = np.random.default_rng(3)
+    pictures = [np.full((96, 96, 3), v, np.uint8) for v in (10, 90, 200)]
+    pictures += [rng.integers(0, 256, (96, 96, 3), dtype=np.uint8) for _ in range(2)]
+    mask = np.zeros((96, 96), bool)
+    mask[16:80, 20:76] = True
+    # A trained ViT's final LayerNorm has its own gain and bias, so raw norms vary by picture; the
+    # random one's identity LayerNorm would make every norm sqrt(384).
+    checkpoint = torch.load(files["pmf"], weights_only=False)
+    gen = torch.Generator().manual_seed(0)
+    for name in ("backbone.norm.weight", "backbone.norm.bias"):
+        checkpoint["model"][name] = (torch.randn(384, generator=gen) * 0.5 + (name.endswith("weight"))).half()
+    trained = tmp_path / "trained-norm.pth"
+    torch.save(checkpoint, trained)
+    pipeline = Pipeline(embedder="pmf", embedder_options={"checkpoint": trained})
+    raw = np.stack(
+        [
+            pipeline.embedder.embed_raw(*masked_crops(p, mask[None], pipeline.embedder.input_size, pipeline.crop_config))[0]
+            for p in pictures
+        ]
+    )
+    norms = np.linalg.norm(raw, axis=1)
+    pmf = raw.mean(0) / np.linalg.norm(raw.mean(0))
+    unit_mean = (raw / norms[:, None]).mean(0)
+    unit_mean /= np.linalg.norm(unit_mean)
+    assert norms.max() / norms.min() > 1.05 and np.abs(pmf - unit_mean).max() > 1e-3  # the test can tell them apart
+
+    got = pipeline.prototype([SupportPicture(p, mask) for p in pictures])
+    np.testing.assert_allclose(got, pmf, atol=1e-5)
+
+    # The support cache keeps unit feature + norm, so a prototype from it is PMF's too (float16 units).
+    writer = EmbeddingWriter(tmp_path / "e.h5", tmp_path / "s.h5", "d", "pmf", raw.shape[1], {"a": 1}, {"a": 1})
+    writer.append_candidates("f", raw[:1] / norms[:1, None])
+    writer.append_supports("f", list(range(5)), raw)
+    writer.finish()
+    store = EmbeddingStore(tmp_path / "e.h5", tmp_path / "s.h5")
+    cached = prototype(np.stack([store.support("f", i) for i in range(5)]))
+    assert np.abs(cached - pmf).max() < np.abs(pmf - unit_mean).max() / 5
+    np.testing.assert_allclose(cached, pmf, atol=5e-4)
