@@ -7,6 +7,18 @@
   ground truth is annotated as quadrilaterals (OCID-grasp), the IoU is taken
   against the annotated quad, the angle against its refit rectangle's.
 Episodes with no prediction count as misses for both.
+
+A_sem has two rules (issue 12 item 5; both are always reported):
+
+- ``rectangle`` (A_sem proper, the paper's text, METHOD.md): the centre in any
+  ground-truth rectangle of the target;
+- ``fsgnet-patch``: the centre in the target's compact quality patch, as the
+  authors' FSG-Net validation counts a semantic hit (the peak of the position
+  map on a pixel labelled "target"): each ground-truth grasp's patch is the
+  rectangle about its centre with a sixth of its opening and half its jaw
+  size (FSG-Net ``GraspRectangle.compact_polygon_coords``: ``length/6``,
+  ``width/2``). Here the test is exact containment in those rectangles, not
+  their rasterised pixels (they differ only on the patch border).
 """
 
 from __future__ import annotations
@@ -16,6 +28,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sgcli.geometry.matching import any_match, point_in_any
+
+#: FSG-Net's compact patch: (opening, jaw size) scaled by these (``length/6``, ``width/2``)
+FSGNET_PATCH_SCALE = (1.0 / 6.0, 0.5)
+
+
+def fsgnet_patches(rects: np.ndarray) -> np.ndarray:
+    """(N, 5) ground-truth rectangles -> their FSG-Net compact quality patches (same centre and angle)."""
+    patches = np.array(rects, dtype=np.float64, copy=True).reshape(-1, 5)
+    patches[:, 3] *= FSGNET_PATCH_SCALE[0]  # w: the opening (FSG-Net length)
+    patches[:, 4] *= FSGNET_PATCH_SCALE[1]  # h: the jaw size (FSG-Net width)
+    return patches
+
+
+def patch_hit(pred: np.ndarray | None, gt: np.ndarray) -> bool:
+    """A_sem under FSG-Net's rule: the predicted centre in a compact patch of the target's grasps."""
+    if pred is None or len(gt) == 0:
+        return False
+    return point_in_any(pred[:2], fsgnet_patches(gt))
 
 
 def grasp_hits(
@@ -45,13 +75,19 @@ class GraspAccumulator:
 
     sem: list[bool] = field(default_factory=list)
     sem_gr: list[bool] = field(default_factory=list)
+    sem_patch: list[bool] = field(default_factory=list)
 
-    def add(self, sem: bool, sem_gr: bool) -> None:
+    def add(self, sem: bool, sem_gr: bool, sem_patch: bool = False) -> None:
         self.sem.append(bool(sem))
         self.sem_gr.append(bool(sem_gr))
+        self.sem_patch.append(bool(sem_patch))
 
     def a_sem(self) -> float:
         return float(np.mean(self.sem)) if self.sem else float("nan")
 
     def a_sem_gr(self) -> float:
         return float(np.mean(self.sem_gr)) if self.sem_gr else float("nan")
+
+    def a_sem_patch(self) -> float:
+        """A_sem under FSG-Net's compact-patch rule."""
+        return float(np.mean(self.sem_patch)) if self.sem_patch else float("nan")

@@ -38,7 +38,7 @@ from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.metrics.coco import CocoCollector, coco_metrics
-from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
+from sgcli.metrics.grasping import GraspAccumulator, grasp_hits, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator
 from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_write_text
@@ -122,6 +122,10 @@ class RunMetrics:
     a_sem_gr_rule: float | None = None
     a_sem_oracle: float | None = None
     a_sem_gr_oracle: float | None = None
+    # A_sem under FSG-Net's compact-patch rule (``sgcli.metrics.grasping``), heads / rule / oracle
+    a_sem_patch: float | None = None
+    a_sem_patch_rule: float | None = None
+    a_sem_patch_oracle: float | None = None
     present_precision: float | None = None
     present_recall: float | None = None
     episodes_file: str = ""
@@ -199,21 +203,25 @@ def evaluate_run(
                 rect = predictor.grasp(frame.depth, _heatmap(candidates, int(row)), fx).rect
             shape = (frame.height, frame.width)
             sem, sem_gr = grasp_hits(rect, target, iou_mode, shape, polygons)
-            grasps.add(sem, sem_gr)
+            sem_patch = patch_hit(rect, target)
+            grasps.add(sem, sem_gr, sem_patch)
             rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
             rule_hits = grasp_hits(rule_rect, target, iou_mode, shape, polygons)
-            rule.add(*rule_hits)
+            rule_patch = patch_hit(rule_rect, target)
+            rule.add(*rule_hits, rule_patch)
             oracle_rect = None
             if gt.any() and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 # its own generator: the heads' own tie-breaks stay those of a run without it
                 oracle_rect = predictor.grasp(frame.depth, soft_heatmap(gt), fx, oracle_rng).rect
             oracle_hits = grasp_hits(oracle_rect, target, iou_mode, shape, polygons)
-            oracle.add(*oracle_hits)
+            oracle_patch = patch_hit(oracle_rect, target)
+            oracle.add(*oracle_hits, oracle_patch)
             record.update({
                 "grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr,
                 "a_sem_rule": rule_hits[0], "a_sem_gr_rule": rule_hits[1],
                 "a_sem_oracle": oracle_hits[0], "a_sem_gr_oracle": oracle_hits[1],
+                "a_sem_patch": sem_patch, "a_sem_patch_rule": rule_patch, "a_sem_patch_oracle": oracle_patch,
             })  # fmt: skip
         rows.append(record)
         if progress is not None:
@@ -249,6 +257,9 @@ def evaluate_run(
         a_sem_gr_rule=rule.a_sem_gr() if heads is not None else None,
         a_sem_oracle=oracle.a_sem() if heads is not None else None,
         a_sem_gr_oracle=oracle.a_sem_gr() if heads is not None else None,
+        a_sem_patch=grasps.a_sem_patch() if heads is not None else None,
+        a_sem_patch_rule=rule.a_sem_patch() if heads is not None else None,
+        a_sem_patch_oracle=oracle.a_sem_patch() if heads is not None else None,
         extra={"support_mode": str(results.attrs.get("support_mode", "")), "coco_gt": str(gt_path), "coco_results": str(dt_path)},
     )
     metrics.extra["skipped_pairs"] = skipped_mode

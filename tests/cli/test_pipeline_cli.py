@@ -55,6 +55,10 @@ def test_demo_pipeline(tmp_path):
         # A_sem, A_semGR: plain means of the per-episode hits.
         assert run["a_sem"] == np.mean([r["a_sem"] for r in rows])
         assert run["a_sem_gr"] == np.mean([r["a_sem_gr"] for r in rows])
+        # FSG-Net's compact-patch A_sem: its own mean, and never above A_sem (a patch lies in its rectangle)
+        assert run["a_sem_patch"] == np.mean([r["a_sem_patch"] for r in rows])
+        assert all(r["a_sem"] or not r["a_sem_patch"] for r in rows)
+        assert all(r["a_sem_rule"] or not r["a_sem_patch_rule"] for r in rows)
         # COCO: rerunning COCOeval on the written files gives the same numbers.
         again = coco_metrics(run["extra"]["coco_gt"], run["extra"]["coco_results"])
         assert again["AP"] == run["ap"] and again["AR1"] == run["ar1"]

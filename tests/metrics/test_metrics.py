@@ -11,7 +11,7 @@ from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
 from sgcli.metrics.coco import CocoCollector, coco_metrics
-from sgcli.metrics.grasping import grasp_hits
+from sgcli.metrics.grasping import fsgnet_patches, grasp_hits, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator, mask_iou
 from sgcli.structures import rle as rle_utils
 
@@ -55,6 +55,22 @@ def test_grasp_hits_hand_cases():
     assert grasp_hits(None, gt) == (False, False)
     assert grasp_hits(gt[0], np.zeros((0, 5))) == (False, False)
 
+
+def test_a_sem_fsgnet_patch_rule_is_the_compact_patch():
+    """FSG-Net's semantic hit: the centre in a patch of a sixth of the opening and half the jaw."""
+    gt = np.array([[100.0, 100.0, 0.0, 60.0, 20.0]])  # opening along x: 60 px; jaws 20 px
+    # the patch spans x in [95, 105] (60/6) and y in [95, 105] (20/2)
+    np.testing.assert_allclose(fsgnet_patches(gt), [[100.0, 100.0, 0.0, 10.0, 10.0]])
+    inside_rect_only = np.array([120.0, 100.0, 0.0, 40.0, 20.0])  # in the rectangle, out of the patch
+    assert grasp_hits(inside_rect_only, gt)[0] and not patch_hit(inside_rect_only, gt)
+    assert patch_hit(np.array([104.0, 104.0, 0.0, 40.0, 20.0]), gt)
+    assert not patch_hit(np.array([100.0, 106.0, 0.0, 40.0, 20.0]), gt)
+    # rotated by 90 degrees (opening along y on screen): the patch turns with it
+    vertical = np.array([[100.0, 100.0, math.pi / 2 - 1e-9, 60.0, 20.0]])
+    assert patch_hit(np.array([100.0, 104.0, 0.0, 1.0, 1.0]), vertical)
+    assert not patch_hit(np.array([100.0, 108.0, 0.0, 1.0, 1.0]), vertical)
+    assert patch_hit(np.array([104.0, 100.0, 0.0, 1.0, 1.0]), vertical)
+    assert not patch_hit(None, gt) and not patch_hit(gt[0], np.zeros((0, 5)))
 
 def test_coco_matches_pycocotools_on_the_same_files(tmp_path):
     rng = np.random.default_rng(0)
