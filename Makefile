@@ -30,7 +30,7 @@ require = $(if $($(1)),,$(error $(1) is not set: $(2)))
 # SKIP_PROPOSE=1: the candidates were written elsewhere (e.g. as shards by a SLURM array).
 PROPOSE = $(if $(SKIP_PROPOSE),@echo "skipping: sgcli propose",$(SGCLI) propose)
 
-.PHONY: install test lint demo clean graspnet10i graspnet-grasp ocid paper check-graspnet check-ocid
+.PHONY: install test test-slurm lint demo clean graspnet10i graspnet-grasp ocid paper check-graspnet check-ocid
 
 install: $(STAMP)
 
@@ -43,6 +43,12 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The demo pipeline on a real single-node SLURM cluster (slurmctld + slurmd + munged on localhost,
+# started and stopped by the test) against a local run; installs slurm-wlm and munge (apt-get, root).
+test-slurm: $(STAMP)
+	tests/slurm/install.sh
+	SGCLI_TEST_SLURM=1 $(BIN)/python -m pytest -q -rA -p no:cacheprovider tests/slurm
 
 lint: $(STAMP)
 	$(BIN)/ruff check sgcli tests benchmarks

@@ -29,8 +29,9 @@ ALLOWED: dict[str, set[str]] = {
     "report": FOUNDATION | DOMAIN,
     "stages": FOUNDATION | DOMAIN | {"report"},
     "pipeline": FOUNDATION | DOMAIN,
+    "cluster": FOUNDATION,
     "support": FOUNDATION | DOMAIN | {"pipeline"},
-    "cli": FOUNDATION | DOMAIN | {"report", "stages", "pipeline", "support"},
+    "cli": FOUNDATION | DOMAIN | {"report", "stages", "pipeline", "support", "cluster"},
 }
 
 ROOT = Path(sgcli.__file__).parent

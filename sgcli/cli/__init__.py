@@ -21,6 +21,7 @@ from sgcli.cli import (
     propose,
     score,
     show,
+    slurm,
     support,
     synth,
     train_heads,
@@ -84,6 +85,7 @@ app.command("show")(show.show)
 app.command("grasp")(grasp.grasp)
 app.add_typer(support.app, name="support")
 app.add_typer(cache.app, name="cache")
+app.add_typer(slurm.app, name="slurm")
 
 
 def main() -> None:

@@ -13,6 +13,7 @@ from sgcli.cli._console import console
 from sgcli.cli.options import DEFAULT_CACHE, CacheOpt, DebugOpt, QuietOpt
 from sgcli.errors import SgcliError
 from sgcli.store.inspect import list_caches, verify_candidates
+from sgcli.store.shards import find_shard_sets
 
 app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)
 
@@ -24,10 +25,12 @@ def ls(
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
-    """Every cache file with its configuration, frame and row counts and completeness."""
+    """Every cache file with its configuration, frame and row counts and completeness, and each shard's state."""
     entries = list_caches(cache)
+    shard_sets = find_shard_sets(cache)
     if as_json:
-        typer.echo(json.dumps([e.to_json() for e in entries], indent=2))
+        sets = [{"schema": "sgcli.shard-set", **s.to_json()} for s in shard_sets]
+        typer.echo(json.dumps([e.to_json() for e in entries] + sets, indent=2))
         return
     table = Table(title=f"caches in {cache}")
     for column in ("file", "schema", "dataset", "by", "config", "frames", "rows", "complete", "MB"):
@@ -43,6 +46,24 @@ def ls(
             str(e.rows),
             "yes" if e.complete else "[yellow]no[/]",
             f"{e.bytes / 1e6:.2f}",
+        )
+    console.print(table)
+    if shard_sets:
+        _print_shard_sets(cache, shard_sets)
+
+
+def _print_shard_sets(cache: Path, shard_sets) -> None:
+    table = Table(title="shard sets (complete: file written; partial: a run going on or killed, resumable)")
+    for column in ("table", "shards", "complete", "partial (frames)", "missing"):
+        table.add_column(column)
+    for s in shard_sets:
+        partial = ", ".join(f"{x.index} ({x.frames})" for x in s.shards if x.state == "partial")
+        table.add_row(
+            str(Path(s.path).relative_to(cache)),
+            str(s.count),
+            f"{len(s.in_state('complete'))}/{s.count}" + ("" if s.complete else " [yellow]incomplete[/]"),
+            partial,
+            ", ".join(map(str, s.in_state("missing"))),
         )
     console.print(table)
 

@@ -21,6 +21,7 @@ from sgcli.cli.options import (
     SplitFileOpt,
     refuse_foreign_options,
 )
+from sgcli.cluster.env import shard_from_env, stop_on_sigterm
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.segment.candidate_filter import PLANE_FILLS, FilterConfig
 from sgcli.segment.registry import build_segmentator
@@ -42,7 +43,7 @@ def propose(
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
     limit: Annotated[int | None, typer.Option(help="Only the first N frames.")] = None,
-    shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard.")] = None,
+    shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard [default: a SLURM job array's task of its tasks].", show_default=False)] = None,
     cache: CacheOpt = DEFAULT_CACHE,
     force: Annotated[bool, typer.Option(help="Replace a cache written with another configuration.")] = False,
     device: DeviceOpt = "cpu",
@@ -70,7 +71,7 @@ def propose(
         ctx,
         segmentator, {**dict.fromkeys(sam_options, "sam"), "predictions": "coco-json", "images_json": "coco-json"}
     )
-    shard_kn = parse_shard(shard) if shard is not None else None
+    shard_kn = parse_shard(shard) if shard is not None else shard_from_env()
     filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter)
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     backend = build_segmentator(
@@ -88,7 +89,7 @@ def propose(
         predictions=predictions,
         images_json=images_json,
     )
-    with progress_bar(f"propose {segmentator}") as progress:
+    with progress_bar(f"propose {segmentator}") as progress, stop_on_sigterm():
         request = ProposeRequest(reader, backend, filter_config, cache, split, fold, shard_kn, limit, force)
         summary = run_propose(request, progress)
     per_frame = summary.candidates / summary.frames_new if summary.frames_new else 0.0

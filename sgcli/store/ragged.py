@@ -313,6 +313,12 @@ def table_files(path: Path) -> list[Path]:
         return [path]
     shards = sorted(path.parent.glob(f"{path.stem}.shard-*-of-*{path.suffix}"))
     if not shards:
+        from sgcli.store.shards import shard_counts, shard_set  # the shard sets build on this module
+
+        unfinished = shard_counts(path)  # shard runs going on or killed, none finished yet
+        if unfinished:
+            gaps = shard_set(path, unfinished[-1]).describe_gaps()
+            raise SgcliError(f"{path}: {gaps} not finished; finish them (sgcli propose --shard K/{unfinished[-1]}) first")
         if partial_path(path).exists():
             raise SgcliError(f"{path}: the run that writes it has not finished; rerun it to resume")
         raise SgcliError(f"{path}: not found; run the stage that writes it first")
@@ -323,10 +329,12 @@ def table_files(path: Path) -> list[Path]:
         )
     n = int(counts.pop())
     expected = [shard_path(path, k, n) for k in range(n)]
-    missing = [p.name for p in expected if not p.exists()]
-    if missing:
+    if not all(p.exists() for p in expected):
+        from sgcli.store.shards import shard_set
+
         raise SgcliError(
-            f"{path}: shards {missing} are missing; run sgcli with --shard K/{n} for them"
+            f"{path}: {shard_set(path, n).describe_gaps()} not finished; "
+            f"finish them (sgcli propose --shard K/{n}) first"
         )
     return expected
 

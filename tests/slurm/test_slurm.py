@@ -1,0 +1,221 @@
+"""The demo pipeline on a real SLURM cluster (localhost) gives the files a local run gives.
+
+Three runs of a small demo, at the same time: the target's commands run one after another
+here (what ``make demo`` runs, tests/cluster/test_targets.py checks), ``sgcli slurm submit``
+on the cluster, and a second submission in which one propose task is cancelled mid-way
+(``scancel``: it stays unfinished until ``sgcli slurm resume``) and another is requeued
+mid-way (``scontrol requeue``, what preemption does: SLURM runs it again by itself). Each
+run has its own working folder with the same relative ``DEMO_DIR``, so the paths recorded
+in the results are the same.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from sgcli.cluster.targets import build_target
+from sgcli.store.atomic import partial_path
+from sgcli.store.candidates import CandidateStore
+from sgcli.store.layout import CacheLayout
+
+REPO = Path(__file__).resolve().parents[2]
+SHARDS = 4
+# 128 frames (32 a shard: a shard writes its first chunk after 16), small images, few episodes, one
+# epoch: minutes, not the demo's quarter hour
+FRAMES_PER_SHARD = 32
+SMALL = {"DEMO_DIR": "demo", "DEMO_SCENES": "8", "DEMO_FRAMES": "16", "DEMO_SIZE": "160x120",
+         "DEMO_EPISODES": "5", "DEMO_HEADS_EPOCHS": "1"}  # fmt: skip
+TIMEOUT = 1200  # seconds a run may take on a loaded 2-core machine
+
+
+def env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+
+
+def sgcli(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, "-m", "sgcli", *args], cwd=cwd, env=env(), capture_output=True, text=True)
+    if check and result.returncode != 0:
+        raise AssertionError(f"sgcli {shlex.join(args)} exited {result.returncode}:\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+def submit(workdir: Path) -> dict:
+    workdir.mkdir()
+    sets = [a for k, v in SMALL.items() for a in ("--set", f"{k}={v}")]
+    out = sgcli("slurm", "submit", "demo", *sets, "--shards", str(SHARDS), "--out", "jobs", "--cpus-per-task", "1",
+                "--mem", "1G", "--time", "0:30:00", "--time", "propose=0:20:00", "--json", cwd=workdir)  # fmt: skip
+    return json.loads(out.stdout)
+
+
+def candidates_of(workdir: Path, shard: tuple[int, int] | None = None) -> Path:
+    return CacheLayout(workdir / "demo" / "cache", "graspnet", "kinect").candidates("classic", shard)
+
+
+def wait_until(ready, what: str, timeout: float = 600) -> None:
+    start = time.monotonic()
+    while not ready():
+        if time.monotonic() - start > timeout:
+            raise AssertionError(f"{what}: not after {timeout} s")
+        time.sleep(0.2)
+
+
+def task_state(job: str) -> str:
+    out = subprocess.run(["squeue", "--noheader", "--array", "--states=all", "--jobs", job, "--format=%T"],
+                         capture_output=True, text=True).stdout.split()  # fmt: skip
+    return out[0] if out else ""
+
+
+def disrupt_mid_propose(workdir: Path, array_job: str, task: int, action: list[str]) -> None:
+    """Once task ``task`` has written its first chunk of frames (16 of its 32), run ``action`` on it."""
+    first_chunk = partial_path(candidates_of(workdir, (task, SHARDS))) / "chunk-000001.h5"
+    job = f"{array_job}_{task}"
+    wait_until(lambda: first_chunk.exists(), f"task {job} writing {first_chunk}")
+    subprocess.run([*action, job], check=True, capture_output=True)
+    assert not (workdir / "jobs" / "done" / f"propose.{task}").exists(), f"task {task} finished before {action[0]} reached it"
+
+
+def same_h5(a: Path, b: Path) -> list[str]:
+    diffs = []
+    with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
+        names_a, names_b = [], []
+        fa.visit(names_a.append)
+        fb.visit(names_b.append)
+        if names_a != names_b:
+            return [f"{b}: datasets {names_b} != {names_a}"]
+        if dict(fa.attrs) != dict(fb.attrs):
+            diffs.append(f"{b}: attrs differ")
+        for name in names_a:
+            if isinstance(fa[name], h5py.Dataset):
+                va, vb = fa[name][()], fb[name][()]
+                equal = (
+                    all(np.array_equal(x, y) for x, y in zip(va, vb)) and len(va) == len(vb)
+                    if va.dtype == object
+                    else np.array_equal(va, vb, equal_nan=True)
+                )
+                if not equal:
+                    diffs.append(f"{b}: {name} differs")
+    return diffs
+
+
+def same_candidates(local: Path, sharded: Path) -> list[str]:
+    """The shard set read as one table equals the unsharded file, column by column."""
+    with CandidateStore(local) as a, CandidateStore(sharded) as b:
+        if a.keys != b.keys or a.attrs.get("config_hash") != b.attrs.get("config_hash") or not b.complete:
+            return [f"{sharded}: frames or configuration differ from {local}"]
+        diffs = []
+        for name in ("masks/rle", "masks/area", "masks/score", "masks/bbox", "masks/stability", "masks/point", "heatmaps"):
+            va, vb = a.read(name), b.read(name)
+            if va.dtype == object:
+                equal = len(va) == len(vb) and all(bytes(x) == bytes(y) for x, y in zip(va, vb))
+            else:
+                equal = np.array_equal(va, vb, equal_nan=True)
+            if not equal:
+                diffs.append(f"{sharded}: {name} differs")
+        for key in a.keys:
+            if a.plane_rle(key) != b.plane_rle(key):
+                diffs.append(f"{sharded}: plane of {key} differs")
+        return diffs
+
+
+def compare_runs(local: Path, other: Path) -> tuple[int, list[str]]:
+    """Every file the local run wrote under demo/ against the other run's; (files compared, differences)."""
+    base, diffs, compared = local / "demo", [], 0
+    candidates = candidates_of(local)
+    for path in sorted(p for p in base.rglob("*") if p.is_file()):
+        if path.name.endswith(".lock"):
+            continue  # the writers' flock files: empty
+        twin = other / "demo" / path.relative_to(base)
+        compared += 1
+        if path == candidates:
+            diffs += same_candidates(path, candidates_of(other))
+        elif not twin.is_file():
+            diffs.append(f"{twin}: missing")
+        elif path.suffix == ".h5":
+            diffs += same_h5(path, twin)
+        elif path.read_bytes() != twin.read_bytes():
+            diffs.append(f"{twin}: differs from {path}")
+    extra = {p.relative_to(other / "demo") for p in (other / "demo").rglob("*") if p.is_file() and not p.name.endswith(".lock")}
+    extra -= {p.relative_to(base) for p in base.rglob("*") if p.is_file()}
+    shards = {candidates_of(other, (k, SHARDS)).relative_to(other / "demo") for k in range(SHARDS)}
+    diffs += [f"{other / 'demo' / p}: not written by the local run" for p in sorted(extra - shards)]
+    return compared, diffs
+
+
+def test_demo_on_slurm_equals_the_local_run(slurm_cluster, tmp_path):
+    started = time.monotonic()
+    # the local run, in the background while the cluster works
+    local = tmp_path / "local"
+    local.mkdir()
+    script = "set -e\n" + "\n".join(
+        shlex.join([sys.executable, "-m", "sgcli", "--quiet", *c]) for c in build_target("demo", SMALL, environ={}).commands()
+    )
+    local_run = subprocess.Popen(["bash", "-c", script], cwd=local, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    clean, disrupted = tmp_path / "slurm", tmp_path / "slurm-disrupted"
+    first = submit(clean)
+    second = submit(disrupted)
+    assert [j["step"] for j in first["jobs"]] == ["synth", "propose", "score", "train-heads", "evaluate"]
+    propose = {j["step"]: j for j in second["jobs"]}["propose"]
+    assert propose["array"] == f"0-{SHARDS - 1}" and propose["dependency"] == {j["step"]: j for j in second["jobs"]}["synth"]["id"]
+    script_text = (disrupted / "jobs" / "propose.sbatch").read_text()
+    for directive in ("--array=0-3", "--cpus-per-task=1", "--mem=1G", "--time=0:20:00", "--requeue", "--open-mode=append"):
+        assert f"#SBATCH {directive}" in script_text
+    assert "#SBATCH --time=0:30:00" in (disrupted / "jobs" / "score.sbatch").read_text()
+
+    # mid-way through propose: cancel task 1 (stays down), requeue task 2 (runs again by itself)
+    disrupt_mid_propose(disrupted, propose["id"], 1, ["scancel"])
+    disrupt_mid_propose(disrupted, propose["id"], 2, ["scontrol", "requeue"])
+    # SLURM holds a requeued job about two minutes before it may start again: no need to wait here
+    wait_until(lambda: task_state(f"{propose['id']}_2") == "PENDING", "the requeued task pending", 60)
+    subprocess.run(["scontrol", "update", f"JobId={propose['id']}_2", "StartTime=now"], check=True, capture_output=True)
+    stopped = sgcli("slurm", "wait", "jobs", "--timeout", str(TIMEOUT), "--poll", "2", "--json", cwd=disrupted, check=False)
+    assert stopped.returncode == 2, stopped.stdout + stopped.stderr
+    assert "tasks 1 of step propose stopped without finishing" in stopped.stderr.replace("\n", "")
+    steps = {s["name"]: s for s in json.loads(stopped.stdout)["steps"]}
+    assert steps["propose"]["unfinished"] == [1] and steps["score"]["state"] == "stopped"
+    # the later stages refuse the incomplete shard set, naming the shard that is not there
+    refused = sgcli("score", "graspnet", "--root", "demo/graspnet", "--cache", "demo/cache", "--split", "train",
+                    "--shots", "1", "--episodes", "5", cwd=disrupted, check=False)  # fmt: skip
+    assert refused.returncode == 2 and "shard 1 (partial" in refused.stderr and "of 4 not finished" in refused.stderr
+    listing = json.loads(sgcli("cache", "ls", "--cache", "demo/cache", "--json", cwd=disrupted).stdout)
+    (shard_set,) = [e for e in listing if e["schema"] == "sgcli.shard-set"]
+    assert [s["state"] for s in shard_set["shards"]] == ["complete", "partial", "complete", "complete"]
+    kept = shard_set["shards"][1]["frames"]
+
+    resumed = json.loads(sgcli("slurm", "resume", "jobs", "--json", cwd=disrupted).stdout)
+    assert [(j["step"], j["array"]) for j in resumed["jobs"]] == [
+        ("propose", "1"), ("score", None), ("train-heads", None), ("evaluate", None)
+    ]  # fmt: skip
+    for folder in (clean, disrupted):
+        done = sgcli("slurm", "wait", "jobs", "--timeout", str(TIMEOUT), "--poll", "2", "--json", cwd=folder, check=False)
+        assert done.returncode == 0, done.stdout + done.stderr
+    assert local_run.wait(TIMEOUT) == 0, local_run.stdout.read()
+
+    # the requeued task ran twice into one log, the second run after what the first had written
+    (log2,) = (disrupted / "jobs" / "logs").glob(f"propose-{propose['id']}_2.log")
+    text2 = log2.read_text()
+    assert text2.count("sgcli slurm: propose task 2") == 2 and "(restart 1)" in text2
+    rerun = re.search(r"(\d+) frames\s+\((\d+) new\)", text2)
+    assert rerun and int(rerun[1]) == FRAMES_PER_SHARD and int(rerun[2]) <= FRAMES_PER_SHARD - 16, text2
+    logs1 = sorted((disrupted / "jobs" / "logs").glob("propose-*_1.log"))
+    assert len(logs1) == 2  # the cancelled task's, the resumed one's
+    new = re.search(r"(\d+) frames\s+\((\d+) new\)", logs1[-1].read_text())
+    assert new and int(new[1]) == FRAMES_PER_SHARD and int(new[2]) == FRAMES_PER_SHARD - kept >= 0, logs1[-1].read_text()
+    assert kept >= 16  # the first chunk, and what SIGTERM flushed
+
+    for other in (clean, disrupted):
+        compared, diffs = compare_runs(local, other)
+        assert compared > 40 and not diffs, "\n".join(diffs)
+    print(f"SLURM test: {compared} files compared per run, all equal; {kept} frames kept by the cancelled task; "
+          f"{time.monotonic() - started:.0f} s")  # fmt: skip
