@@ -47,8 +47,8 @@ SCHEMA = "sgcli.slurm-submission/1"
 RESOURCES = ("partition", "account", "time", "cpus-per-task", "mem", "gres", "qos")
 #: squeue states of a job that will still run (or is running)
 ACTIVE = {"PENDING", "RUNNING", "CONFIGURING", "COMPLETING", "REQUEUED", "RESIZING", "SUSPENDED", "REQUEUE_HOLD", "REQUEUE_FED"}
-#: pending reasons that mean the job will never start (a job it depends on failed or was cancelled)
-NEVER = ("DependencyNeverSatisfied",)
+#: pending reasons of a job waiting for another: it runs only if that one finishes well
+WAITING = ("Dependency", "DependencyNeverSatisfied")
 
 
 def per_stage(option: str, values: Sequence[str]) -> dict[str, str]:
@@ -331,11 +331,20 @@ def accounting(job_ids: Sequence[str]) -> dict[str, str]:
     return dict(line.split("|", 1) for line in result.stdout.splitlines() if "|" in line)
 
 
+def _working(state: tuple[str, str]) -> bool:
+    """Running, or pending for a reason of its own (resources, priority, the requeue delay)."""
+    return state[0] in ACTIVE and not (state[0] == "PENDING" and state[1] in WAITING)
+
+
 def _active(submission: Submission) -> tuple[dict[str, tuple[str, str]], dict[str, tuple[str, str]]]:
-    """The submission's jobs the scheduler holds: (will still run, will never run)."""
+    """The submission's jobs the scheduler holds: (working, waiting on another of its jobs).
+
+    The steps wait only on each other, so when none is working the waiting ones never start
+    (SLURM marks the first ``DependencyNeverSatisfied``, the later ones stay ``Dependency``).
+    """
     held = {j: s for j, s in queue(submission.latest_jobs()).items() if s[0] in ACTIVE}
-    never = {j: s for j, s in held.items() if s[0] == "PENDING" and any(n in s[1] for n in NEVER)}
-    return {j: s for j, s in held.items() if j not in never}, never
+    working = {j: s for j, s in held.items() if _working(s)}
+    return working, {j: s for j, s in held.items() if j not in working}
 
 
 def submit_unfinished(submission: Submission, dry_run: bool = False) -> list[dict]:
@@ -387,15 +396,15 @@ def resume(submission: Submission, dry_run: bool = False) -> list[dict]:
     """
     if submission.finished():
         return []
-    running, never = _active(submission)
+    running, blocked = _active(submission)
     if running:
         job, (state, reason) = next(iter(sorted(running.items())))
         raise SgcliError(
             f"{submission.folder}: job {job} is still {state} ({reason}); wait for it (sgcli slurm status), "
             "or scancel it, then resume"
         )
-    if never and not dry_run:
-        _slurm(["scancel", *sorted({j.split("_")[0] for j in never})])
+    if blocked and not dry_run:
+        _slurm(["scancel", *sorted({j.split("_")[0] for j in blocked})])
     return submit_unfinished(submission, dry_run)
 
 
@@ -412,9 +421,11 @@ class StepStatus:
 
 
 def status(submission: Submission) -> list[StepStatus]:
-    """Each step: finished (marker), held by the scheduler, or stopped without finishing."""
+    """Each step: ``done`` (its marker), ``active`` (running, or waiting on a step that runs),
+    ``stopped`` (failed, cancelled, or waiting on a step that stopped) or ``not submitted``."""
     held = queue(submission.latest_jobs())
     final = accounting(submission.latest_jobs())
+    working = any(_working(s) for s in held.values())
     out = []
     for step in submission.steps:
         todo = submission.unfinished(step)
@@ -427,8 +438,8 @@ def status(submission: Submission) -> list[StepStatus]:
             state = "done"
         elif not step.jobs:
             state = "not submitted"
-        elif any(s[0] in ACTIVE and not any(n in s[1] for n in NEVER) for s in mine.values()):
-            state = "active"
+        elif any(_working(s) or (working and s[0] in ACTIVE) for s in mine.values()):
+            state = "active"  # running, or waiting on a step that still runs
         else:
             state = "stopped"
         unfinished = list(todo) if isinstance(todo, list) else []

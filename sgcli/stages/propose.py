@@ -12,6 +12,7 @@ from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.store.candidates import CandidateWriter
 from sgcli.store.layout import CacheLayout
 from sgcli.store.ragged import shard_slice
+from sgcli.store.shards import keys_in_other_shards
 from sgcli.structures.progress import Progress
 from sgcli.structures.proposals import heatmap_shape
 
@@ -68,11 +69,17 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
     dataset, segmentator, filter_config = request.dataset, request.segmentator, request.filter_config
     refs = dataset.frame_refs(request.split, request.fold)
     refs = refs[: request.limit] if request.limit is not None else list(refs)
+    layout = CacheLayout.of(request.cache, dataset)
     if request.shard is not None:
         refs = refs[shard_slice(len(refs), *request.shard)]
-    path = CacheLayout.of(request.cache, dataset).candidates(segmentator.name, request.shard)
+    shape_ref = refs[:1]
+    if request.shard is not None:
+        # frames another shard got from an earlier, overlapping split: an unsharded file skips them too
+        elsewhere = keys_in_other_shards(layout.candidates(segmentator.name), *request.shard)
+        refs = [r for r in refs if r.key not in elsewhere]
+    path = layout.candidates(segmentator.name, request.shard)
     start = time.perf_counter()
-    first = dataset.load(refs[0].key) if refs else None
+    first = dataset.load(shape_ref[0].key) if shape_ref else None  # the frame size of every heatmap
     shape = heatmap_shape(first.height, first.width) if first is not None else (1, 1)
     writer = CandidateWriter(
         path,
@@ -88,7 +95,7 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
         done = set(writer.done_keys())
         for i, ref in enumerate(refs):
             if ref.key not in done:
-                frame = first if i == 0 else dataset.load(ref.key)
+                frame = first if ref.key == shape_ref[0].key else dataset.load(ref.key)
                 proposals = segmentator.propose(frame)
                 result = filter_candidates(proposals, filter_config)
                 kept = proposals.select(result.keep)

@@ -111,3 +111,26 @@ def find_shard_sets(cache_dir: Path) -> list[ShardSet]:
         if m:
             found.add((member.parent / f"{m['stem']}{m['suffix']}", int(m["n"])))
     return [shard_set(path, n) for path, n in sorted(found)]
+
+
+def keys_in_other_shards(path: Path, shard: int, count: int) -> set[str]:
+    """The frame keys the other shards of ``path``'s set hold (finished files and partial chunks).
+
+    A sharded ``propose`` of a split that overlaps one proposed before (GraspNet's
+    train inside 10i) skips these, as an unsharded run skips the frames its file
+    has. Sibling tasks of one array write only their own block's frames, so what
+    they add meanwhile never concerns this shard.
+    """
+    keys: set[str] = set()
+    for k in range(count):
+        if k == shard:
+            continue
+        member = shard_path(Path(path), k, count)
+        sources = [member] if member.exists() else sorted(partial_path(member).glob("chunk-*.h5"))
+        for source in sources:
+            try:
+                with h5py.File(source, "r") as f:
+                    keys.update(v.decode() if isinstance(v, bytes) else v for v in f["frames/key"][:])
+            except (OSError, KeyError):
+                continue  # moved while read (its writer reopened it): at worst a frame is segmented twice
+    return keys

@@ -23,6 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import scipy.io
 
 from sgcli.cluster.targets import build_target
 from sgcli.store.atomic import partial_path
@@ -85,7 +86,20 @@ def disrupt_mid_propose(workdir: Path, array_job: str, task: int, action: list[s
     assert not (workdir / "jobs" / "done" / f"propose.{task}").exists(), f"task {task} finished before {action[0]} reached it"
 
 
-def same_h5(a: Path, b: Path) -> list[str]:
+def _equal(x, y) -> bool:
+    x, y = np.asarray(x), np.asarray(y)
+    if x.dtype == object or y.dtype == object:
+        return x.shape == y.shape and all(_equal(u, v) for u, v in zip(x.ravel(), y.ravel()))
+    return x.shape == y.shape and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+
+
+def _text(value, workdir: Path) -> str:
+    """An attribute as text with the run's folder replaced (the index records the absolute root)."""
+    value = value.decode() if isinstance(value, bytes) else value
+    return str(value).replace(str(workdir), "<workdir>")
+
+
+def same_h5(a: Path, b: Path, workdirs: tuple[Path, Path]) -> list[str]:
     diffs = []
     with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
         names_a, names_b = [], []
@@ -93,19 +107,49 @@ def same_h5(a: Path, b: Path) -> list[str]:
         fb.visit(names_b.append)
         if names_a != names_b:
             return [f"{b}: datasets {names_b} != {names_a}"]
-        if dict(fa.attrs) != dict(fb.attrs):
-            diffs.append(f"{b}: attrs differ")
-        for name in names_a:
-            if isinstance(fa[name], h5py.Dataset):
-                va, vb = fa[name][()], fb[name][()]
-                equal = (
-                    all(np.array_equal(x, y) for x, y in zip(va, vb)) and len(va) == len(vb)
-                    if va.dtype == object
-                    else np.array_equal(va, vb, equal_nan=True)
-                )
-                if not equal:
-                    diffs.append(f"{b}: {name} differs")
+        for name in ["", *names_a]:
+            attrs_a, attrs_b = (fa[name] if name else fa).attrs, (fb[name] if name else fb).attrs
+            for key in set(attrs_a) | set(attrs_b):
+                if key not in attrs_a or key not in attrs_b:
+                    diffs.append(f"{b}: attr {name}/{key} in one file only")
+                elif isinstance(attrs_a[key], (str, bytes)):
+                    if _text(attrs_a[key], workdirs[0]) != _text(attrs_b[key], workdirs[1]):
+                        diffs.append(f"{b}: attr {name}/{key} differs")
+                elif not _equal(attrs_a[key], attrs_b[key]):
+                    diffs.append(f"{b}: attr {name}/{key} differs")
+            if isinstance(fa[name or "/"], h5py.Dataset) and not _equal(fa[name][()], fb[name][()]):
+                diffs.append(f"{b}: {name} differs")
     return diffs
+
+
+def _without_timings(value):
+    """JSON without its wall-clock fields (``seconds``: how long a run took, not what it found)."""
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def same_file(a: Path, b: Path, workdirs: tuple[Path, Path]) -> list[str]:
+    if a.suffix == ".h5":
+        return same_h5(a, b, workdirs)
+    if a.suffix == ".mat":  # scipy writes the time of writing into the header: compare the variables
+        va, vb = (scipy.io.loadmat(p) for p in (a, b))
+        keys = [k for k in va if not k.startswith("__")]
+        same = keys == [k for k in vb if not k.startswith("__")] and all(_equal(va[k], vb[k]) for k in keys)
+        return [] if same else [f"{b}: variables differ from {a}"]
+    if a.suffix in (".json", ".jsonl"):
+        rows_a, rows_b = (
+            [json.loads(_text(line, w)) for line in p.read_text().splitlines() if line.strip()] if p.suffix == ".jsonl"
+            else [json.loads(_text(p.read_text(), w))]
+            for p, w in ((a, workdirs[0]), (b, workdirs[1]))
+        )  # fmt: skip
+        return [] if _without_timings(rows_a) == _without_timings(rows_b) else [f"{b}: differs from {a}"]
+    if a.suffix == ".md":
+        same = _text(a.read_text(), workdirs[0]) == _text(b.read_text(), workdirs[1])
+        return [] if same else [f"{b}: differs from {a}"]
+    return [] if a.read_bytes() == b.read_bytes() else [f"{b}: differs from {a}"]
 
 
 def same_candidates(local: Path, sharded: Path) -> list[str]:
@@ -141,10 +185,8 @@ def compare_runs(local: Path, other: Path) -> tuple[int, list[str]]:
             diffs += same_candidates(path, candidates_of(other))
         elif not twin.is_file():
             diffs.append(f"{twin}: missing")
-        elif path.suffix == ".h5":
-            diffs += same_h5(path, twin)
-        elif path.read_bytes() != twin.read_bytes():
-            diffs.append(f"{twin}: differs from {path}")
+        else:
+            diffs += same_file(path, twin, (local, other))
     extra = {p.relative_to(other / "demo") for p in (other / "demo").rglob("*") if p.is_file() and not p.name.endswith(".lock")}
     extra -= {p.relative_to(base) for p in base.rglob("*") if p.is_file()}
     shards = {candidates_of(other, (k, SHARDS)).relative_to(other / "demo") for k in range(SHARDS)}
