@@ -14,7 +14,16 @@ from rich.table import Table
 
 from sgcli.cli._console import console
 from sgcli.cli.options import DebugOpt, JsonOpt, QuietOpt
-from sgcli.cluster.slurm import Resources, Submission, per_stage, resume, status, submit_unfinished, wait, write_submission
+from sgcli.cluster.slurm import (
+    Resources,
+    Submission,
+    per_stage,
+    resume,
+    status,
+    submit_unfinished,
+    wait,
+    write_submission,
+)
 from sgcli.cluster.targets import TARGETS, VARIABLES, build_target
 from sgcli.errors import ConfigError, SgcliError
 

@@ -313,7 +313,8 @@ def table_files(path: Path) -> list[Path]:
         return [path]
     shards = sorted(path.parent.glob(f"{path.stem}.shard-*-of-*{path.suffix}"))
     if not shards:
-        from sgcli.store.shards import shard_counts, shard_set  # the shard sets build on this module
+        # imported here: the shard sets build on this module
+        from sgcli.store.shards import shard_counts, shard_set
 
         unfinished = shard_counts(path)  # shard runs going on or killed, none finished yet
         if unfinished:

@@ -58,15 +58,19 @@ class ShardSet:
         return {"path": self.path, "count": self.count, "complete": self.complete, "shards": [asdict(s) for s in self.shards]}
 
 
-def _chunk_frames(folder: Path) -> int:
-    frames = 0
-    for chunk in sorted(folder.glob("chunk-*.h5")):
-        try:
-            with h5py.File(chunk, "r") as f:
-                frames += len(f["frames/key"])
-        except (OSError, KeyError):
-            continue  # being renamed into place, or not a chunk: the next look counts it
-    return frames
+def _keys(path: Path) -> list[str]:
+    """The frame keys of a finished file or a chunk; [] for one being moved or renamed
+    (the next look counts it)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return [v.decode() if isinstance(v, bytes) else v for v in f["frames/key"][:]]
+    except (OSError, KeyError):
+        return []
+
+
+def _files_of(member: Path) -> list[Path]:
+    """A shard's finished file, else the chunk files of its partial run."""
+    return [member] if member.exists() else sorted(partial_path(member).glob("chunk-*.h5"))
 
 
 def shard_set(path: Path, count: int) -> ShardSet:
@@ -75,21 +79,14 @@ def shard_set(path: Path, count: int) -> ShardSet:
     for k in range(count):
         member = shard_path(Path(path), k, count)
         partial = partial_path(member)
+        frames = sum(len(_keys(p)) for p in _files_of(member))
         if member.exists():
-            shards.append(Shard(k, "complete", _file_frames(member), str(member)))
+            shards.append(Shard(k, "complete", frames, str(member)))
         elif partial.is_dir():
-            shards.append(Shard(k, "partial", _chunk_frames(partial), str(partial)))
+            shards.append(Shard(k, "partial", frames, str(partial)))
         else:
             shards.append(Shard(k, "missing", 0, str(member)))
     return ShardSet(str(path), count, tuple(shards))
-
-
-def _file_frames(path: Path) -> int:
-    try:
-        with h5py.File(path, "r") as f:
-            return len(f["frames/key"])
-    except (OSError, KeyError):
-        return 0
 
 
 def shard_counts(path: Path) -> list[int]:
@@ -125,12 +122,7 @@ def keys_in_other_shards(path: Path, shard: int, count: int) -> set[str]:
     for k in range(count):
         if k == shard:
             continue
-        member = shard_path(Path(path), k, count)
-        sources = [member] if member.exists() else sorted(partial_path(member).glob("chunk-*.h5"))
-        for source in sources:
-            try:
-                with h5py.File(source, "r") as f:
-                    keys.update(v.decode() if isinstance(v, bytes) else v for v in f["frames/key"][:])
-            except (OSError, KeyError):
-                continue  # moved while read (its writer reopened it): at worst a frame is segmented twice
+        # a file moved while read (its writer reopened it) is missed: at worst a frame is segmented twice
+        for source in _files_of(shard_path(Path(path), k, count)):
+            keys.update(_keys(source))
     return keys

@@ -11,7 +11,14 @@ from typer.testing import CliRunner
 
 from sgcli.cli import app
 from sgcli.cluster.env import shard_from_env, stop_on_sigterm
-from sgcli.cluster.slurm import Resources, Submission, array_spec, per_stage, submit_unfinished, write_submission
+from sgcli.cluster.slurm import (
+    Resources,
+    Submission,
+    array_spec,
+    per_stage,
+    submit_unfinished,
+    write_submission,
+)
 from sgcli.cluster.targets import build_target
 from sgcli.errors import ConfigError
 

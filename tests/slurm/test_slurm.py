@@ -22,7 +22,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import pytest
 import scipy.io
 
 from sgcli.cluster.targets import build_target

@@ -18,7 +18,7 @@ from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.store.atomic import partial_path
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.layout import CacheLayout
-from sgcli.store.ragged import RaggedWriter, shard_path
+from sgcli.store.ragged import shard_path
 from sgcli.store.shards import find_shard_sets, shard_set
 from tests.store.test_candidates import write_predictions
 
