@@ -43,7 +43,7 @@ def propose(
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
     limit: Annotated[int | None, typer.Option(help="Only the first N frames.")] = None,
-    shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard [default: a SLURM job array's task of its tasks].", show_default=False)] = None,
+    shard: Annotated[str | None, typer.Option(help="Process shard K of N (K/N, K from 0): one file per shard (default: in a SLURM job array 0-(N-1), its task of N).", show_default=False)] = None,
     cache: CacheOpt = DEFAULT_CACHE,
     force: Annotated[bool, typer.Option(help="Replace a cache written with another configuration.")] = False,
     device: DeviceOpt = "cpu",

@@ -32,7 +32,7 @@ app = typer.Typer(help="Run a Makefile target (demo, graspnet10i, graspnet-grasp
 
 SLURM = "sbatch settings (VALUE for every stage, or STAGE=VALUE for one)"
 FolderArg = Annotated[Path, typer.Argument(help="The submission folder `sgcli slurm submit` wrote (its --out).")]
-StageOpt = Annotated[list[str] | None, typer.Option(rich_help_panel=SLURM, show_default=False)]
+StageOpt = Annotated[list[str] | None, typer.Option(help="As sbatch takes it.", rich_help_panel=SLURM, show_default=False)]
 
 
 def _variables(values: list[str]) -> dict[str, str]:
@@ -71,7 +71,7 @@ def submit(
     target: Annotated[str, typer.Argument(help=f"A Makefile target: {', '.join(TARGETS)}.")],
     set_: Annotated[list[str] | None, typer.Option("--set", help=f"NAME=VALUE of a target variable ({', '.join(VARIABLES)}); else the environment, else the Makefile's default.", show_default=False)] = None,
     shards: Annotated[int, typer.Option(help="propose shards: tasks of the job array.")] = 16,
-    out: Annotated[Path | None, typer.Option(help="Submission folder (scripts, logs, job ids) [default: slurm/<target>-<UTC time>].", show_default=False)] = None,
+    out: Annotated[Path | None, typer.Option(help="Submission folder: scripts, logs, job ids (default: slurm/<target>-<UTC time>).", show_default=False)] = None,
     partition: StageOpt = None,
     account: StageOpt = None,
     time: StageOpt = None,
@@ -82,7 +82,7 @@ def submit(
     sbatch_arg: Annotated[list[str] | None, typer.Option(help="Another sbatch argument for every step, verbatim (--constraint=a100).", rich_help_panel=SLURM, show_default=False)] = None,
     max_running: Annotated[int | None, typer.Option(help="At most this many propose tasks at once (the array's %).", rich_help_panel=SLURM, show_default=False)] = None,
     requeue: Annotated[bool, typer.Option(help="Requeue a preempted task or one on a failed node.", rich_help_panel=SLURM)] = True,
-    sgcli_command: Annotated[str | None, typer.Option("--sgcli", help="How the jobs run sgcli [default: this Python with -m sgcli].", show_default=False)] = None,
+    sgcli_command: Annotated[str | None, typer.Option("--sgcli", help="How the jobs run sgcli (default: this Python with -m sgcli).", show_default=False)] = None,
     dry_run: Annotated[bool, typer.Option(help="Write the scripts, print the sbatch commands, submit nothing.")] = False,
     as_json: JsonOpt = False,
     quiet: QuietOpt = False,
