@@ -8,8 +8,8 @@
     000.mask.png      its mask (0 / 255)
 
 A box becomes a mask by SAM's box prompt when a SAM checkpoint is given, and
-is taken as the mask itself otherwise (good enough for a tight box on a
-plain background; say so in ``source``). ``--support NAME`` (or a folder
+otherwise by GrabCut seeded by the box (:func:`grabcut_box_mask`, no weights;
+``source`` in ``support.json`` says which). ``--support NAME`` (or a folder
 path) loads the set; ``--support image.png:mask.png`` takes one pair directly.
 """
 
@@ -39,6 +39,67 @@ def parse_box(text: str) -> tuple[float, float, float, float]:
     if w <= 0 or h <= 0:
         raise ConfigError(f"--box {text!r}: width and height must be positive")
     return x, y, w, h
+
+
+#: GrabCut iterations of a box support without SAM
+GRABCUT_ITERATIONS = 5
+
+
+def box_rectangle(shape: tuple[int, int], box: tuple[float, float, float, float]) -> np.ndarray:
+    """(H, W) bool: the box itself, clipped to the image."""
+    x, y, w, h = box
+    out = np.zeros(shape, bool)
+    out[max(0, int(round(y))) : int(round(y + h)), max(0, int(round(x))) : int(round(x + w))] = True
+    return out
+
+
+def grabcut_box_mask(rgb: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
+    """A weight-free mask of the object in a box: OpenCV's GrabCut seeded by the box.
+
+    Outside the box is background, inside "probably foreground"; GrabCut
+    (Rother et al. 2004) fits colour models of both and cuts the box along
+    colour edges. The largest connected part is kept and its holes filled
+    (an object is one piece). OpenCV's k-means initialisation draws from its
+    global RNG, seeded 0 here, so the same box gives the same mask. When the
+    cut leaves less than 5 % of the box (a box on a uniform colour), the box
+    itself is the mask.
+
+    Args:
+        rgb: (H, W, 3) uint8; box: x, y, w, h in pixels.
+
+    Returns:
+        (H, W) bool.
+    """
+    rect = box_rectangle(rgb.shape[:2], box)
+    if rect.sum() < 16 or rect.all():
+        return rect
+    ys, xs = np.nonzero(rect)
+    x0, y0 = int(xs.min()), int(ys.min())
+    w, h = int(xs.max()) - x0 + 1, int(ys.max()) - y0 + 1
+    # GrabCut on a window around the box: the background model needs the box's surroundings
+    pad = max(w, h) // 2 + 8
+    H, W = rect.shape
+    wx0, wy0 = max(0, x0 - pad), max(0, y0 - pad)
+    wx1, wy1 = min(W, x0 + w + pad), min(H, y0 + h + pad)
+    window = np.ascontiguousarray(rgb[wy0:wy1, wx0:wx1, ::-1])  # OpenCV's BGR
+    labels = np.zeros(window.shape[:2], np.uint8)
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.setRNGSeed(0)
+    cv2.grabCut(
+        window, labels, (x0 - wx0, y0 - wy0, w, h), bgd, fgd, GRABCUT_ITERATIONS,
+        cv2.GC_INIT_WITH_RECT,
+    )
+    fg = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    if n <= 1 or stats[1:, cv2.CC_STAT_AREA].max() < 0.05 * w * h:
+        return rect
+    fg = comp == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    contours, _ = cv2.findContours(fg.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros(fg.shape, np.uint8)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    out = np.zeros(rect.shape, bool)
+    out[wy0:wy1, wx0:wx1] = filled.astype(bool)
+    return out & rect
 
 
 def read_mask(path: Path) -> np.ndarray:
@@ -79,10 +140,8 @@ def add_support(
         target = segment_box(load_sam(sam_model, sam_checkpoint, device), rgb, box)
         source = f"SAM {sam_model} box prompt {list(box)}"
     else:
-        x, y, w, h = box
-        target = np.zeros(rgb.shape[:2], bool)
-        target[max(0, int(round(y))) : int(round(y + h)), max(0, int(round(x))) : int(round(x + w))] = True
-        source = f"box {list(box)} taken as the mask (no SAM checkpoint)"
+        target = grabcut_box_mask(rgb, box)
+        source = f"GrabCut in box {list(box)} (no SAM checkpoint; {GRABCUT_ITERATIONS} iterations, OpenCV seed 0)"
     SupportPicture(rgb, target, str(image))  # validates size and emptiness
     folder = Path(base) / name
     folder.mkdir(parents=True, exist_ok=True)

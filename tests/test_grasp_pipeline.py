@@ -124,7 +124,13 @@ def test_support_sets(scene, tmp_path):
     assert result.exit_code == 0 and "2 picture(s)" in result.output
     loaded = load_supports("thing", tmp_path)
     assert len(loaded) == 2 and loaded[0].mask.sum() == (cv2.imread(mask, 0) > 0).sum()
-    assert loaded[1].mask.sum() == (xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1)  # the box as mask
+    # without SAM the box becomes a GrabCut mask: the object, not the whole rectangle
+    truth = cv2.imread(mask, 0) > 0
+    box_area = (xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1)
+    iou = (loaded[1].mask & truth).sum() / (loaded[1].mask | truth).sum()
+    assert iou >= 0.8 and (truth.sum() == box_area or loaded[1].mask.sum() < box_area), iou
+    index = json.loads((tmp_path / "thing" / "support.json").read_text())
+    assert index["pictures"][1]["source"].startswith("GrabCut in box")
     base = ["grasp", "--rgb", folder / "rgb.png", "--depth", folder / "depth.png", "--intrinsics", folder / "K.json"]
     result = invoke(*base, "--support", "thing", "--supports-dir", tmp_path, "--out", tmp_path / "g.json")
     assert result.exit_code == 0, result.output

@@ -5,6 +5,21 @@ mask of the query is a "class"; the candidate whose embedding has the highest
 cosine similarity to the prototype is chosen. PMF's ProtoNet logit is
 ``scale * (cos + bias)``, a monotone map of the cosine, so ranking by cosine
 is ranking by PMF's logit.
+
+**Hubness reduction (beyond the paper, off by default).** Among a query's
+candidates, one that is average (close to the mean of all of them) is similar
+to every prototype and wins for many targets: a *hub*. ``hubness="centre"``
+ranks by the cosine of the features after subtracting the mean of the query's
+candidate features from both the candidates and the prototype (centring,
+Suzuki et al. 2013), so that what a candidate shares with every other one
+counts for nothing. ``hubness="csls"`` ranks by CSLS (Lample et al. 2018):
+``2 cos(c, p) - r(c)``, where ``r(c)`` is the mean cosine of candidate ``c``
+with its ``CSLS_K`` most similar other candidates (the prototype's own term is
+the same for every candidate and drops out). The reported similarity is then
+the adjusted score. Default ``"none"``: the paper's rule, for every embedder
+(the PMF and DINO paths stay paper-faithful); the embedded ``handcrafted``
+default asks for ``"centre"`` through :data:`DEFAULT_HUBNESS` (measured on
+the real frames, docs/score.md).
 """
 
 from __future__ import annotations
@@ -13,7 +28,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sgcli.errors import ConfigError
+
 TOP_K = 5
+#: neighbours of a candidate in the CSLS penalty
+CSLS_K = 5
+#: hubness-reduction modes of :func:`rank`
+HUBNESS = ("none", "centre", "csls")
+#: the mode each embedder ranks with unless told otherwise (others: "none")
+DEFAULT_HUBNESS = {"handcrafted": "centre"}
+
+
+def default_hubness(embedder_name: str) -> str:
+    """The hubness mode an embedder ranks with by default ("none" = the paper's cosine)."""
+    return DEFAULT_HUBNESS.get(embedder_name, "none")
 
 
 def prototype(support_features: np.ndarray) -> np.ndarray:
@@ -28,7 +56,7 @@ class Ranking:
 
     Attributes:
         chosen: index of the best candidate in the frame, or -1 (no candidate).
-        similarity: its cosine similarity (NaN if none).
+        similarity: its similarity (cosine, or the hubness-adjusted score; NaN if none).
         top: (TOP_K,) best candidate indices, -1 padded.
         top_similarity: (TOP_K,) their similarities, NaN padded.
         above: indices of every candidate whose similarity reaches the
@@ -42,12 +70,38 @@ class Ranking:
     above: np.ndarray
 
 
-def rank(candidates: np.ndarray, proto: np.ndarray, threshold: float | None = None) -> Ranking:
+def similarities(candidates: np.ndarray, proto: np.ndarray, hubness: str = "none") -> np.ndarray:
+    """(n,) scores of a query's (n, D) unit candidate features against a (D,) prototype."""
+    if hubness not in HUBNESS:
+        raise ConfigError(f"hubness {hubness!r}: use one of {', '.join(HUBNESS)}")
+    feats = np.asarray(candidates, np.float32)
+    proto = np.asarray(proto, np.float32)
+    n = len(feats)
+    if hubness == "none" or n < 3:  # with one or two candidates there is no hub to discount
+        return feats @ proto
+    if hubness == "centre":
+        mean = feats.mean(axis=0)
+        f = feats - mean
+        f /= np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
+        p = proto - mean
+        p /= max(float(np.linalg.norm(p)), 1e-12)
+        return f @ p
+    gram = feats @ feats.T
+    np.fill_diagonal(gram, -np.inf)
+    k = min(CSLS_K, n - 1)
+    r = np.sort(gram, axis=1)[:, -k:].mean(axis=1)
+    return 2 * (feats @ proto) - r
+
+
+def rank(
+    candidates: np.ndarray, proto: np.ndarray, threshold: float | None = None, hubness: str = "none"
+) -> Ranking:
     """Rank a query's (n, D) unit candidate features against a (D,) prototype.
 
     Ties keep the earlier candidate (a stable sort), so results are reproducible.
+    ``hubness`` (default "none", the paper's cosine): see the module docstring.
     """
-    sims = np.asarray(candidates, np.float32) @ np.asarray(proto, np.float32)
+    sims = similarities(candidates, proto, hubness)
     order = np.argsort(-sims, kind="stable")
     top = np.full(TOP_K, -1, np.int64)
     top_sim = np.full(TOP_K, np.nan, np.float32)

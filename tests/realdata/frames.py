@@ -242,3 +242,29 @@ def rectangle_mask(rgb: np.ndarray, box: tuple) -> np.ndarray:
     out = np.zeros(rgb.shape[:2], bool)
     out[max(0, int(round(y))) : int(round(y + h)), max(0, int(round(x))) : int(round(x + w))] = True
     return out
+
+
+def kinect_best_box_ious(kinect: KinectFrame, masks: np.ndarray) -> np.ndarray:
+    """(9,) per object: the best box IoU of a candidate holding its centre patch and no other centre."""
+    best = np.zeros(len(kinect.centres))
+    h, w = kinect.frame.height, kinect.frame.width
+    for m in masks:
+        ys, xs = np.nonzero(m)
+        if len(xs) == 0:
+            continue
+        box = np.array([xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
+        inside = [
+            bool(m[max(0, y - 2) : min(h, y + 3), max(0, x - 2) : min(w, x + 3)].all())
+            for x, y in kinect.centres
+        ]
+        if sum(inside) == 1:
+            j = inside.index(True)
+            best[j] = max(best[j], _box_iou(box, kinect.boxes[j]))
+    return best
+
+
+def grabcut_mask(rgb: np.ndarray, box: tuple) -> np.ndarray:
+    """What ``support add --box`` does without SAM since issue 13."""
+    from sgcli.support import grabcut_box_mask
+
+    return grabcut_box_mask(rgb, box)

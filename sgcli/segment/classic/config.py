@@ -34,6 +34,8 @@ class ClassicConfig:
     opening_px: int = 3  # side of the square opening that cleans the object mask
     hole_reach: float = 0.03  # farthest invalid pixel joined to an object, fraction of the diagonal
     hole_colour_margin: float = 1.0  # joined if colour distance to object < margin * to table
+    thin_colour_margin: float = 0.5  # plane-band pixel joins an object if colour dist < this * to table (0: off)
+    thin_max_region: float = 0.004  # objects smaller than this fraction of the image take thin parts
     lightness_weight: float = 0.5  # weight of Lab L against a, b in every colour distance
     min_region: float = 0.001  # smallest proposal, fraction of the image
     # --- splitting touching objects (RGB-D) ---
@@ -52,6 +54,7 @@ class ClassicConfig:
     max_split_depth: int = 6  # recursive split levels
     split_pixels: int = 40000  # larger regions are height-split at a resolution of this many pixels
     split_on_table: float = 0.05  # least fraction of a region in the table's hull to split it
+    smooth_step_m: float = 0.01  # parts meeting with a smaller height step also form a union (0: off)
     # --- proposals ---
     alternatives: bool = True  # also emit lower-scored alternative masks (multi-granularity)
     alternative_factor: float = 0.5  # score of an alternative relative to its primary

@@ -102,6 +102,14 @@ def rgbd_candidates(
     ok = (n_all >= max(4, min_px // 4)) & (n_solid >= max(2, min_px // 8))
     ok[0] = False
     labels = np.where(ok[labels], labels, 0).astype(np.int32)
+    small = ok & (n_all < c.thin_max_region * h * w)
+    if c.thin_colour_margin > 0 and small.any():
+        # a small object may be a flat one whose thin parts sit in the plane band
+        seeds = solid & small[labels]
+        low = valid & ~jump & ~above & (hv > -c.table_band_m)
+        thin = thin_parts(c, lab, low, seeds, table, reach, scale)
+        table &= ~thin
+        rim |= thin
     if labels.any():
         labels = grow_seeds(labels, jump, above, rim, nan_like, table, reach, scale)
     plane = plane_mask(table & (labels == 0), valid, labels > 0, scale)
@@ -115,10 +123,13 @@ def rgbd_candidates(
         region = largest_blob(labels == lab_id)
         if region.sum() < min_px:
             continue
-        region = fill_object_holes(region, lab, table)
+        region = fill_object_holes(region, lab, table, height, c.table_band_m)
         parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth)
         for part in parts:
             regions.append((part, region_score(c, part, height)))
+        if c.smooth_step_m > 0 and len(parts) > 2:
+            for union in smooth_unions(c, parts, height, jump, scale):
+                regions.append((union, region_score(c, union, height)))
         for alt in alts:
             alternatives.append((alt, c.alternative_factor * region_score(c, alt, height)))
     if c.alternatives:
@@ -205,14 +216,73 @@ def grow_seeds(
     return grown
 
 
-def fill_object_holes(region: np.ndarray, lab: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Fill the holes of a region that look like the region rather than the table around it.
+def thin_parts(
+    c: ClassicConfig,
+    lab: np.ndarray,
+    low: np.ndarray,
+    solid: np.ndarray,
+    table: np.ndarray,
+    reach: float,
+    scale: float,
+) -> np.ndarray:
+    """Low pixels (inside the plane band) that belong to a flat object beside them.
 
-    A cup's inside or a box's shadowed hollow reads as table height but has
-    the object's colour; a ring's hole shows the table.
+    A thin object lying flat (a plug's blade, a lid, a sheet) rises less than
+    ``min_height_m`` over much of its area, so its height puts it in the table.
+    Such a pixel is taken as object when its colour is much closer to its
+    nearest object pixel than to the table *away from the objects* around it
+    (``d_obj < thin_colour_margin * d_table``; the local table colour is the
+    box-filtered mean of the table pixels more than a few pixels from any
+    object, so a mixed edge pixel does not stand for the table). The caller
+    keeps only those connected to an object (``grow_seeds``'s rim rule), so
+    a patch of other colour on the table far from objects stays table.
 
     Args:
-        region: (H, W) bool; lab: (H, W, 3) weighted Lab; table: (H, W) bool plane pixels.
+        lab: (H, W, 3) weighted Lab; low: (H, W) bool candidates (valid, not
+            above the plane, not below its band); solid: object pixels; table:
+            plane-band pixels.
+
+    Returns:
+        (H, W) bool.
+    """
+    h, w = solid.shape
+    near_obj, dist = nearest_index(solid)
+    d_obj = np.linalg.norm(lab - lab.reshape(-1, 3)[near_obj].reshape(h, w, 3), axis=-1)
+    near = cv2.dilate(solid.astype(np.uint8), kernel(odd(9 * scale))).astype(bool)
+    far = (table & ~near).astype(np.float32)
+    side = odd(41 * scale)
+    weight = cv2.blur(far, (side, side))
+    if not far.any():
+        return np.zeros(low.shape, bool)
+    local = np.stack([cv2.blur(lab[..., k] * far, (side, side)) for k in range(3)], axis=-1)
+    overall = lab[far > 0].mean(axis=0)
+    has = weight > 1e-3
+    local = np.where(has[..., None], local / np.maximum(weight, 1e-3)[..., None], overall)
+    d_tab = np.linalg.norm(lab - local, axis=-1)
+    return low & (dist <= reach) & (d_obj < c.thin_colour_margin * d_tab)
+
+
+def fill_object_holes(
+    region: np.ndarray,
+    lab: np.ndarray,
+    table: np.ndarray,
+    height: np.ndarray | None = None,
+    band: float = 0.0,
+) -> np.ndarray:
+    """Fill the holes of a region that look like the object around them rather than the table.
+
+    A cup's inside reads as table height (or, by the Kinect's multipath,
+    below it) but has the cup's colour; a ring's hole shows the table. A hole
+    is compared with the region's pixels around it (its rim, so that in a
+    region of several touching objects the cup's hole is compared with the
+    cup) and with the table pixels around the region; it is filled when its
+    colour is closer to its rim's, or when its median height lies below the
+    plane band (``-band``: what is seen there is inside a container, not
+    the table).
+
+    Args:
+        region: (H, W) bool; lab: (H, W, 3) weighted Lab; table: (H, W) bool
+            plane pixels; height: (H, W) float32 metres (NaN unknown) or None.
     """
     ys, xs = crop_box(region, 4)
     sub = region[ys, xs]
@@ -230,13 +300,21 @@ def fill_object_holes(region: np.ndarray, lab: np.ndarray, table: np.ndarray) ->
     ring &= table[ys, xs]
     if not ring.any():
         return region
-    obj_colour = crop_lab[sub].mean(axis=0)
     tab_colour = crop_lab[ring].mean(axis=0)
+    crop_height = height[ys, xs] if height is not None else None
     out = region.copy()
+    k5 = kernel(5)
     for i in np.flatnonzero(inner):
         hole = holes == i
         colour = crop_lab[hole].mean(axis=0)
-        if np.linalg.norm(colour - obj_colour) < np.linalg.norm(colour - tab_colour):
+        rim = cv2.dilate(hole.astype(np.uint8), k5).astype(bool) & sub
+        obj_colour = crop_lab[rim].mean(axis=0) if rim.any() else crop_lab[sub].mean(axis=0)
+        below = False
+        if crop_height is not None and band > 0:
+            values = crop_height[hole]
+            values = values[np.isfinite(values)]
+            below = len(values) > 0 and float(np.median(values)) < -band / 2
+        if below or np.linalg.norm(colour - obj_colour) < np.linalg.norm(colour - tab_colour):
             out[ys, xs] |= hole
     return out
 
@@ -252,6 +330,63 @@ def region_score(c: ClassicConfig, mask: np.ndarray, height: np.ndarray) -> floa
     med = float(np.median(values)) if len(values) else 0.0
     contrast = 1.0 - math.exp(-max(med, 0.0) / (2.0 * c.min_height_m))
     return float(np.clip(contrast * math.sqrt(solidity(mask)), 0.01, 1.0))
+
+
+def smooth_unions(
+    c: ClassicConfig, parts: list[np.ndarray], height: np.ndarray, jump: np.ndarray, scale: float
+) -> list[np.ndarray]:
+    """Unions of the parts of one region that meet on one smooth depth surface.
+
+    A split is right where two objects meet at a depth edge (an occlusion
+    jump, or a step of their heights); the splitter also cuts one object
+    with a complex relief (a drill: handle, body, battery) into fragments
+    whose shared boundary is smooth. Two parts are *joined* when the heights
+    on either side of their boundary (medians over a thin band each side)
+    differ by less than ``smooth_step_m`` and under a fifth of the band is a
+    depth jump; every connected group of two or more joined parts is one
+    more proposal, ranked with the primaries (the fragments stay too).
+
+    Args:
+        parts: (H, W) bool masks of one region; height: (H, W) float32 metres,
+            NaN unknown; jump: (H, W) bool depth discontinuities.
+    """
+    n = len(parts)
+    band = kernel(odd(5 * scale))
+    grown = [cv2.dilate(p.astype(np.uint8), band).astype(bool) for p in parts]
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            side_j = grown[i] & parts[j]  # j's pixels along the boundary
+            if side_j.sum() < 4:
+                continue
+            side_i = grown[j] & parts[i]
+            hi, hj = height[side_i], height[side_j]
+            hi, hj = hi[np.isfinite(hi)], hj[np.isfinite(hj)]
+            if len(hi) < 4 or len(hj) < 4:
+                continue
+            edge = side_i | side_j
+            if jump[edge].mean() >= 0.2:
+                continue
+            if abs(float(np.median(hi)) - float(np.median(hj))) < c.smooth_step_m:
+                parent[find(i)] = find(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(find(i), []).append(i)
+    out = []
+    for members in groups.values():
+        if 1 < len(members) < n or (len(members) == n and n > 1):
+            union = np.zeros_like(parts[0])
+            for i in members:
+                union |= parts[i]
+            out.append(union)
+    return out
 
 
 def touching_unions(
