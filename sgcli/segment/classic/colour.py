@@ -11,8 +11,10 @@ the closest adjacent pair first, :func:`merge_hierarchy`) at two superpixel
 sizes; every region of these hierarchies of a plausible size is a candidate,
 ranked by its persistence (the colour distance between the merge that formed
 it and the one that absorbed it), plus the blobs the table region encloses
-(object clusters standing on it). The merge loop runs once per superpixel over
-small arrays.
+(object clusters standing on it). Regions mostly inside the table's convex
+hull come first, so that the proposal budget (``max_proposals``) is not spent
+on the wall and the floor, which the paper's filter drops anyway. The merge
+loop runs once per superpixel over small arrays.
 """
 
 from __future__ import annotations
@@ -69,11 +71,14 @@ def colour_candidates(c: ClassicConfig, rgb: np.ndarray) -> list[Candidate]:
 
     # objects: regions of a hierarchy over the superpixels off the plane, at several scales
     # scored: (score, superpixel map, member ids) or (score, mask, None)
-    scored: list[tuple[float, np.ndarray, np.ndarray | None]] = []
+    # (a tuple's last item: whether most of it lies in the table's convex hull)
+    scored: list[tuple[float, np.ndarray, np.ndarray | None, bool]] = []
+    table_hull = convex_hull(plane_small)
     for step in c.superpixel_scales:
         sp = superpixels(small, step)
         means, sizes, pairs, lengths, gsum = adjacency_graph(sp, lab, grad)
         on_plane = np.bincount(sp.ravel(), plane_small.ravel(), len(means)) > 0.5 * sizes
+        in_hull = np.bincount(sp.ravel(), table_hull.ravel(), len(means))
         off = ~on_plane[pairs].any(axis=1)
         nodes = merge_hierarchy(means, sizes, pairs[off], lengths[off], gsum[off], c.edge_weight)
         for nd in nodes:
@@ -81,7 +86,8 @@ def colour_candidates(c: ClassicConfig, rgb: np.ndarray) -> list[Candidate]:
             if not min_px <= nd["size"] <= c.max_region * total or on_plane[members].any():
                 continue
             life = min(nd["death"], c.persistence_cap) - nd["birth"]
-            scored.append((1.0 - math.exp(-max(life, 0.0) / 10.0), sp, members))
+            inside = 2 * in_hull[members].sum() >= nd["size"]
+            scored.append((1.0 - math.exp(-max(life, 0.0) / 10.0), sp, members, inside))
     # object clusters: blobs the plane region encloses
     blobs = convex_hull(plane_small) & ~plane_small
     blobs = cv2.morphologyEx(blobs.astype(np.uint8), cv2.MORPH_OPEN, kernel(3))
@@ -89,9 +95,17 @@ def colour_candidates(c: ClassicConfig, rgb: np.ndarray) -> list[Candidate]:
     for i in range(1, n):
         if stats[i, cv2.CC_STAT_AREA] >= min_px:
             mask = labels == i
-            scored.append((0.5 * math.sqrt(solidity(mask)), mask, None))
+            scored.append((0.5 * math.sqrt(solidity(mask)), mask, None, True))
     candidates = [Candidate(plane, 1.0)]
-    for score, mask, members in sorted(scored, key=lambda t: -t[0])[: c.max_proposals + 20]:
+    # the budget goes to regions on the table first: the filter drops the others anyway
+    # and to regions of at least ``budget_region`` (the filter's default minimum area)
+    def big(t) -> bool:
+        size = t[1].sum() if t[2] is None else np.isin(t[1], t[2]).sum()
+        return size >= c.budget_region * total
+
+    ranked = sorted(scored, key=lambda t: (not t[3], -t[0]))
+    ranked = [t for t in ranked if big(t)] + [t for t in ranked if not big(t)]
+    for score, mask, members, _ in ranked[: c.max_proposals + 20]:
         if members is not None:
             lut = np.zeros(int(mask.max()) + 1, bool)
             lut[members] = True

@@ -63,12 +63,13 @@ class ClassicConfig:
     # --- colour-only path (no depth) ---
     work_side: int = 320  # long side (px) the colour path works at
     superpixel_px: int = 8  # superpixel seed spacing at the working size, for finding the table
-    superpixel_scales: tuple[int, ...] = (8, 16)  # superpixel spacings of the object hierarchies
+    superpixel_scales: tuple[int, ...] = (8, 16, 24)  # superpixel spacings of the object hierarchies
     edge_weight: float = 0.0  # weight of the boundary colour gradient in the merge distance
     persistence_cap: float = 60.0  # merge distance a region that is never merged counts up to
     plane_link_delta: float = 7.0  # most distance of two neighbouring superpixels of the table
     plane_edge_weight: float = 0.5  # weight of their boundary's colour gradient in that distance
     max_region: float = 0.3  # largest colour-path candidate, fraction of the image
+    budget_region: float = 0.003  # colour path: smaller candidates go after the others (the filter's min area)
     seed: int = 0  # RANSAC sampling seed
 
     def __post_init__(self) -> None:

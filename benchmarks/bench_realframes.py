@@ -1,0 +1,131 @@
+"""The weight-free default (classic + handcrafted) on the two real frames of ``../shared/realdata``.
+
+Figures (issue 13; the measures are defined in ``tests/realdata/frames.py``):
+
+- OCID frame (colour only): instances recalled by a kept candidate at IoU >= 0.5
+  and >= 0.75; selection hits (chosen candidate IoU >= 0.5) for one-shot
+  supports made from each instance's crop under each transform, with the
+  paper's cosine ranking and with hubness reduction (``centre``, ``csls``);
+  the same with the ground-truth masks as the candidates (the embedder alone).
+- Kinect frame (RGB-D): objects covered by a kept candidate; per object the
+  best box IoU of a candidate holding its projected pose centre alone; the right
+  object chosen for a box support, the box taken as the mask (before issue 13)
+  and GrabCut in the box (``support add --box`` without SAM since then).
+- Seconds per frame of ``classic`` (median of ``--repeats``, wall and process
+  CPU, OpenCV on one thread), and their ratio to the same run's time for a
+  reference 1280x720 ``cv2.bilateralFilter`` pass (so that runs on other
+  machines compare).
+
+The frame measures import ``tests/realdata/frames.py`` by path, and ``sgcli``
+from ``sys.path``: ``PYTHONPATH=/path/to/other/checkout python
+benchmarks/bench_realframes.py`` measures another version of the code with the
+same yardstick (a measure the other version lacks is printed as n/a).
+
+Usage::
+
+    python benchmarks/bench_realframes.py [--repeats 3] [--shared ../shared]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def load_frames_module():
+    spec = importlib.util.spec_from_file_location("realframes", REPO / "tests" / "realdata" / "frames.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["realframes"] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def timed(fn, repeats: int) -> tuple[float, float, object]:
+    wall, cpu, out = [], [], None
+    for _ in range(repeats):
+        t_wall, t_cpu = time.perf_counter(), time.process_time()
+        out = fn()
+        wall.append(time.perf_counter() - t_wall)
+        cpu.append(time.process_time() - t_cpu)
+    return statistics.median(wall), statistics.median(cpu), out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--shared", type=Path, default=REPO.parent / "shared")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    from sgcli.fewshot.handcrafted import HandcraftedEmbedder
+    from sgcli.segment.classic import ClassicSegmentator
+
+    F = load_frames_module()
+    realdata = args.shared / "realdata"
+    seg, emb = ClassicSegmentator(), HandcraftedEmbedder()
+    try:
+        from sgcli.fewshot.ranking import HUBNESS
+    except ImportError:  # a version without the hubness option
+        HUBNESS = ("none",)
+
+    reference = np.random.default_rng(0).integers(0, 256, (720, 1280, 3), dtype=np.uint8)
+    ref_wall, ref_cpu, _ = timed(lambda: cv2.bilateralFilter(reference, 9, 50, 5), args.repeats)
+
+    ocid = F.ocid_frame(realdata)
+    o_wall, o_cpu, proposals = timed(lambda: seg.propose(ocid), args.repeats)
+    masks = F.kept_masks(proposals)
+    ious = F.ocid_best_ious(ocid, masks)
+    n = len(ious)
+    print(f"OCID frame 640x480: {len(proposals)} proposals, {len(masks)} kept")
+    print(f"  recall IoU>=0.5 {(ious >= 0.5).sum()}/{n}, IoU>=0.75 {(ious >= 0.75).sum()}/{n}")
+    print(f"  best IoU per instance {np.round(ious, 2).tolist()}")
+    names = list(F.TRANSFORMS)
+    print("  selection hits / " + str(n) + ": " + "  ".join(f"{t:>13}" for t in names))
+    for hub in HUBNESS:
+        options = {} if hub == "none" else {"hubness": hub}
+        hits = [int(F.ocid_selection(ocid, masks, emb, t, **options).sum()) for t in names]
+        print(f"    hubness {hub:<7}" + "  ".join(f"{h:>13}" for h in hits))
+    truth = np.stack([ocid.instances == i for i in range(1, n + 1)])
+    oracle = [int(F.ocid_selection(ocid, truth, emb, t).sum()) for t in names]
+    print("    ground-truth masks as candidates: " + " ".join(map(str, oracle)))
+
+    kinect = F.kinect_frame(realdata)
+    k_wall, k_cpu, proposals = timed(lambda: seg.propose(kinect.frame), args.repeats)
+    masks = F.kept_masks(proposals)
+    covered = F.kinect_cover_matrix(kinect, masks).any(axis=0)
+    print(f"Kinect frame 1280x720: {len(proposals)} proposals, {len(masks)} kept")
+    print(f"  covered {covered.sum()}/9: " + ", ".join(
+        f"{name} {'yes' if c else 'NO'}" for name, c in zip(F.KINECT_NAMES, covered)))
+    print(f"  best box IoU {np.round(F.kinect_best_box_ious(kinect, masks), 2).tolist()}")
+    box_masks = {"box as mask": F.rectangle_mask}
+    try:
+        import sgcli.support as support
+
+        if hasattr(support, "grabcut_box_mask"):
+            box_masks["GrabCut"] = F.grabcut_mask
+    except ImportError:
+        pass
+    for label, fn in box_masks.items():
+        for hub in HUBNESS:
+            options = {} if hub == "none" else {"hubness": hub}
+            right = F.kinect_selection(kinect, masks, emb, fn, **options)
+            print(f"  right object, {label:<11} hubness {hub:<7}: {right.sum()}/9 {right.astype(int).tolist()}")
+
+    print(
+        f"classic seconds per frame (median of {args.repeats}; wall / CPU): "
+        f"Kinect 1280x720 {k_wall:.2f} / {k_cpu:.2f}, OCID 640x480 {o_wall:.2f} / {o_cpu:.2f}; "
+        f"reference bilateral pass {ref_wall * 1e3:.0f} ms: Kinect frame = {k_cpu / ref_cpu:.0f}x, "
+        f"OCID frame = {o_cpu / ref_cpu:.0f}x the reference (CPU)"
+    )
+
+
+if __name__ == "__main__":
+    main()
