@@ -23,7 +23,13 @@ same yardstick (a measure the other version lacks is printed as n/a).
 
 Usage::
 
-    python benchmarks/bench_realframes.py [--repeats 3] [--shared ../shared]
+    python benchmarks/bench_realframes.py [--repeats 3] [--shared ../shared] [--pictures DIR --tag after]
+
+``--pictures DIR`` also writes two episode figures (``sgcli.report.drawing.episode_figure``,
+what ``sgcli show`` draws; ``show`` itself reads episodes of a dataset, which these
+two lone frames are not): ``classic-kinect-TAG.jpg`` (the cup's box support, every
+kept candidate outlined, the chosen one filled) and ``classic-ocid-TAG.jpg`` (the
+pink box under the darker support, the ground truth dashed).
 """
 
 from __future__ import annotations
@@ -63,6 +69,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--shared", type=Path, default=REPO.parent / "shared")
+    parser.add_argument("--pictures", type=Path, default=None)
+    parser.add_argument("--tag", default="after")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     from sgcli.fewshot.handcrafted import HandcraftedEmbedder
@@ -81,7 +89,7 @@ def main() -> None:
 
     ocid = F.ocid_frame(realdata)
     o_wall, o_cpu, proposals = timed(lambda: seg.propose(ocid), args.repeats)
-    masks = F.kept_masks(proposals)
+    masks = ocid_masks = F.kept_masks(proposals)
     ious = F.ocid_best_ious(ocid, masks)
     n = len(ious)
     print(f"OCID frame 640x480: {len(proposals)} proposals, {len(masks)} kept")
@@ -119,12 +127,57 @@ def main() -> None:
             right = F.kinect_selection(kinect, masks, emb, fn, **options)
             print(f"  right object, {label:<11} hubness {hub:<7}: {right.sum()}/9 {right.astype(int).tolist()}")
 
+    if args.pictures is not None:
+        draw_pictures(F, args.pictures, args.tag, ocid, ocid_masks, kinect, masks, emb, box_masks)
     print(
         f"classic seconds per frame (median of {args.repeats}; wall / CPU): "
         f"Kinect 1280x720 {k_wall:.2f} / {k_cpu:.2f}, OCID 640x480 {o_wall:.2f} / {o_cpu:.2f}; "
         f"reference bilateral pass {ref_wall * 1e3:.0f} ms: Kinect frame = {k_cpu / ref_cpu:.0f}x, "
         f"OCID frame = {o_cpu / ref_cpu:.0f}x the reference (CPU)"
     )
+
+
+def draw_pictures(F, folder: Path, tag: str, ocid, ocid_masks, kinect, kinect_masks, emb, box_masks) -> None:
+    """Two episode figures of the real frames (see the module docstring)."""
+
+    def write(path: Path, figure: np.ndarray) -> None:  # JPEG: a fifth of the PNG's size
+        cv2.imwrite(str(path), np.ascontiguousarray(figure[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    from sgcli.fewshot.ranking import prototype, rank
+    from sgcli.report.drawing import episode_figure
+    from sgcli.structures.proposals import soft_heatmap
+
+    def heat(masks, chosen):
+        return soft_heatmap(masks[chosen]) if chosen >= 0 else None
+
+    folder.mkdir(parents=True, exist_ok=True)
+    label, box_mask = list(box_masks.items())[-1]
+    j = F.KINECT_NAMES.index("cup")
+    rgb = kinect.frame.rgb
+    support = box_mask(rgb, tuple(kinect.boxes[j]))
+    feats = F.embed_masks(emb, rgb, kinect_masks)
+    chosen = rank(feats, prototype(F.embed_masks(emb, rgb, support[None]))).chosen
+    right = bool(F.kinect_cover_matrix(kinect, kinect_masks)[chosen, j]) if chosen >= 0 else False
+    figure = episode_figure(
+        rgb, list(kinect_masks), chosen, heat(kinect_masks, chosen), [(rgb, support)],
+        title=f"classic + handcrafted ({tag}): Kinect frame, target the cup",
+        lines=[f"{len(kinect_masks)} kept candidates; support: the cup's box, {label}; "
+               f"chosen #{chosen}: {'the cup' if right else 'not the cup'}"],
+    )
+    write(folder / f"classic-kinect-{tag}.jpg", figure)
+    instance = 12  # the pink box
+    crop_rgb, crop_mask = F.TRANSFORMS["darker"](*F.instance_crop(ocid, instance))
+    feats = F.embed_masks(emb, ocid.rgb, ocid_masks)
+    chosen = rank(feats, prototype(F.embed_masks(emb, crop_rgb, crop_mask[None]))).chosen
+    truth = ocid.instances == instance
+    iou = (ocid_masks[chosen] & truth).sum() / (ocid_masks[chosen] | truth).sum() if chosen >= 0 else 0.0
+    figure = episode_figure(
+        ocid.rgb, list(ocid_masks), chosen, heat(ocid_masks, chosen), [(crop_rgb, crop_mask)],
+        gt_mask=truth,
+        title=f"classic + handcrafted ({tag}): OCID frame, target the pink box",
+        lines=[f"{len(ocid_masks)} kept candidates; support: its crop, darker (x0.55); "
+               f"chosen #{chosen}, IoU {iou:.2f} with the target (dashed)"],
+    )
+    write(folder / f"classic-ocid-{tag}.jpg", figure)
 
 
 if __name__ == "__main__":

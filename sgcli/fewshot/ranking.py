@@ -17,9 +17,10 @@ counts for nothing. ``hubness="csls"`` ranks by CSLS (Lample et al. 2018):
 with its ``CSLS_K`` most similar other candidates (the prototype's own term is
 the same for every candidate and drops out). The reported similarity is then
 the adjusted score. Default ``"none"``: the paper's rule, for every embedder
-(the PMF and DINO paths stay paper-faithful); the embedded ``handcrafted``
-default asks for ``"centre"`` through :data:`DEFAULT_HUBNESS` (measured on
-the real frames, docs/score.md).
+(the PMF and DINO paths stay paper-faithful). Centring helps the handcrafted
+embedder on the real frames but costs the synthetic demo 6 points of 1-shot
+mIoU (docs/score.md), so it is not the default of any embedder and the
+``score`` stage does not pass it yet.
 """
 
 from __future__ import annotations
@@ -35,15 +36,6 @@ TOP_K = 5
 CSLS_K = 5
 #: hubness-reduction modes of :func:`rank`
 HUBNESS = ("none", "centre", "csls")
-#: the mode each embedder ranks with unless told otherwise (others: "none")
-DEFAULT_HUBNESS = {"handcrafted": "centre"}
-
-
-def default_hubness(embedder_name: str) -> str:
-    """The hubness mode an embedder ranks with by default ("none" = the paper's cosine)."""
-    return DEFAULT_HUBNESS.get(embedder_name, "none")
-
-
 def prototype(support_features: np.ndarray) -> np.ndarray:
     """(k, D) unit features -> (D,) unit prototype (the normalised mean)."""
     mean = np.asarray(support_features, np.float32).mean(axis=0)

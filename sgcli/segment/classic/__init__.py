@@ -13,10 +13,13 @@ RGB-D path (a frame with enough valid depth):
    table. Heights are measured from it.
 2. **Objects** (``rgbd``): the connected regions standing more than
    ``min_height_m`` above the plane, cut at depth discontinuities and grown
-   into the invalid-depth pixels and low rims at their edges.
+   into the invalid-depth pixels and low rims at their edges (and, for small
+   objects, into plane-band pixels of their colour); interiors enclosed by a
+   rim (a cup's) filled.
 3. **Splitting touching objects** (``split``), recursively, height first
    (valleys and steps of the height field), then by colour only on clear
-   evidence; when unsure a region stays whole.
+   evidence; when unsure a region stays whole. Parts meeting on one smooth
+   depth surface are also proposed joined.
 4. **Proposals** (``rgbd``, ``candidates``): the plane's inlier pixels (the
    largest proposal, so the filter removes it), one mask per object region and
    lower-scored alternatives (multi-granularity), deduplicated, capped and
@@ -24,7 +27,8 @@ RGB-D path (a frame with enough valid depth):
 
 Colour-only path (``colour``; no depth, e.g. OCID, or depth mostly invalid):
 watershed superpixels, the table as the largest set of similar neighbouring
-superpixels, and the regions of a bottom-up colour merge hierarchy off it.
+superpixels, and the regions of a bottom-up colour merge hierarchy off it
+(on-table regions of the filter's size first in the proposal budget).
 
 Modules: ``config`` (:class:`ClassicConfig`), ``regions`` (shared mask and
 colour helpers), ``plane``, ``rgbd``, ``split``, ``colour``, ``candidates``

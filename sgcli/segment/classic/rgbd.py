@@ -11,10 +11,14 @@ invalid pixels near an object join it when their colour is closer to their
 nearest object pixel than to their nearest table pixel (Lab), and seeds grow
 into the rims lower than ``min_height_m`` (hysteresis down to
 ``rim_height_m``) and into the above-plane pixels the cut and the opening
-removed (:func:`grow_seeds`). Holes of an object that look like it rather than
-like the table around it (a cup's inside) are filled; a ring's hole, which
-shows the table, is not (:func:`fill_object_holes`). Each region is then split
-where it holds several touching objects (``sgcli.segment.classic.split``).
+removed (:func:`grow_seeds`). A small object also grows into the plane-band
+pixels of its own colour beside it (a flat object's thin parts,
+:func:`thin_parts`). Holes of an object that look like the rim around them
+rather than like the table (a cup's inside), or lie below the plane band, are
+filled; a ring's hole, which shows the table, is not (:func:`fill_object_holes`).
+Each region is then split where it holds several touching objects
+(``sgcli.segment.classic.split``), and the parts that meet on one smooth depth
+surface are joined again as extra proposals (:func:`smooth_unions`).
 
 **Proposals** (:func:`rgbd_candidates`): the plane's inlier pixels (the
 largest proposal, so the paper's filter takes it as the support plane and
