@@ -211,7 +211,7 @@ def test_ocid_frame_without_depth(ocid_frame, segmentator):
         f"recall at IoU>=0.5 {recall:.3f} ({int((ious >= 0.5).sum())}/{len(ious)}), "
         f"best IoUs {np.round(ious, 2).tolist()}"
     )
-    assert recall >= 0.3  # measured 0.54 (7 of 13): a colour-only fallback, not SAM
+    assert recall >= 0.3  # measured 0.85 (11 of 13; 0.54 before issue 13): a colour-only fallback, not SAM
 
 
 # ---- pieces -----------------------------------------------------------------------------------
