@@ -6,7 +6,10 @@ square root of its weight, so that the cosine of two features is the
 weight-averaged cosine of their blocks:
 
 - colour (CIE Lab, over the mask pixels, the silhouette's blended rim
-  excluded): a joint hue-angle x chroma histogram of (a*, b*) and a
+  excluded): a joint histogram of the hue angle atan2(b*, a*) and the
+  saturation chroma / L* (``saturation``, the default since issue 13: a darker
+  or brighter exposure scales chroma and L* together, so the ratio stays where
+  chroma itself moves bins; ``saturation=False`` bins chroma as before) and a
   lightness histogram, both bilinearly soft-binned so that small tint and
   exposure shifts move mass between neighbouring bins instead of flipping it;
 - shape (the crop's mask, which is scaled to its box, so every descriptor is
@@ -44,8 +47,9 @@ class HandcraftedConfig:
 
     input_size: int = 64  # crop side in pixels (a multiple of 4)
     hue_bins: int = 12  # circular bins of the Lab hue angle atan2(b*, a*)
-    chroma_bins: int = 4  # bins of the Lab chroma over [0, chroma_max]
+    chroma_bins: int = 4  # bins of the Lab chroma over [0, chroma_max] (or saturation, [0, saturation_max])
     chroma_max: float = 80.0  # chroma of the last chroma bin (8-bit Lab units; more is clipped)
+    saturation_max: float = 1.5  # chroma / L* of the last saturation bin (more is clipped)
     lightness_bins: int = 6  # bins of L* over its full range
     rbf_centres: int = 6  # Gaussian RBF centres per shape / texture scalar
     radial_bins: int = 8  # bins of each radial profile
@@ -58,6 +62,8 @@ class HandcraftedConfig:
     w_lbp: float = 0.8  # weight of the LBP histograms
     w_gradient: float = 0.4  # weight of the RBF-encoded gradient energy and coherence
     w_luminance: float = 0.2  # weight of the normalised-luminance histogram
+    saturation: bool = True  # hue x chroma / L* (exposure-invariant) instead of hue x chroma
+    relative_lightness: bool = False  # L* / its mean over the mask instead of L*
 
     def __post_init__(self) -> None:
         if self.input_size < 16 or self.input_size % 4:
@@ -72,6 +78,8 @@ class HandcraftedConfig:
         for name in ("hue_bins", "chroma_bins", "lightness_bins", "rbf_centres", "radial_bins"):
             if getattr(self, name) < 2:
                 raise ConfigError(f"handcrafted {name} must be >= 2, got {getattr(self, name)}")
+        if self.chroma_max <= 0 or self.saturation_max <= 0:
+            raise ConfigError("handcrafted chroma_max and saturation_max must be > 0")
         weights = [getattr(self, k) for k in self.__dataclass_fields__ if k.startswith("w_")]
         if min(weights) < 0 or sum(weights) <= 0:
             raise ConfigError("handcrafted block weights must be >= 0 and not all zero")
@@ -267,14 +275,40 @@ class HandcraftedEmbedder(Embedder):
         n = len(lab)
         inner = _or_fallback(_erode(masks, 1), masks)  # the rim blends with the background
         rows, ys, xs = np.nonzero(inner)
+        c = self.settings
         px = lab[rows, ys, xs] >> _CODE_SHIFT
-        # Histograms of quantised codes, then one matrix product does the soft binning.
-        ab = px[:, 1].astype(np.int64) * _CODES + px[:, 2]
-        ab_counts = np.bincount(rows * _CODES**2 + ab, minlength=n * _CODES**2)
-        hue_chroma = ab_counts.reshape(n, _CODES**2).astype(np.float32) @ self._ab_map
-        l_counts = np.bincount(rows * _CODES + px[:, 0], minlength=n * _CODES)
-        lightness = l_counts.reshape(n, _CODES).astype(np.float32) @ self._l_map
+        if c.saturation:
+            hue_chroma = self._hue_saturation(lab, rows, ys, xs, n)
+        else:
+            # Histograms of quantised codes, then one matrix product does the soft binning.
+            ab = px[:, 1].astype(np.int64) * _CODES + px[:, 2]
+            ab_counts = np.bincount(rows * _CODES**2 + ab, minlength=n * _CODES**2)
+            hue_chroma = ab_counts.reshape(n, _CODES**2).astype(np.float32) @ self._ab_map
+        if c.relative_lightness:
+            light = lab[rows, ys, xs, 0].astype(np.float32)
+            mean = np.bincount(rows, light, n) / np.maximum(np.bincount(rows, minlength=n), 1)
+            rel = light / np.maximum(mean[rows], 1.0)  # 1 = the mask's mean
+            lightness = _hist1d(rows, rel * ((c.lightness_bins - 1) / 2.0), n, c.lightness_bins)
+        else:
+            l_counts = np.bincount(rows * _CODES + px[:, 0], minlength=n * _CODES)
+            lightness = l_counts.reshape(n, _CODES).astype(np.float32) @ self._l_map
         return _hellinger(hue_chroma), _hellinger(lightness)
+
+    def _hue_saturation(self, lab, rows, ys, xs, n) -> np.ndarray:
+        """(n, hue x saturation bins) soft histograms of hue and chroma / L*.
+
+        A darker or brighter exposure scales L* and chroma together, so their
+        ratio (a saturation) stays about put where chroma itself moves bins.
+        Saturation bins span 0..``saturation_max`` (more is clipped into the last one).
+        """
+        c = self.settings
+        px = lab[rows, ys, xs].astype(np.float32)
+        light = px[:, 0] * (100.0 / 255.0)  # OpenCV's 8-bit L* is 255/100 of L*
+        a, b = px[:, 1] - 128.0, px[:, 2] - 128.0
+        hue = np.arctan2(b, a) * (c.hue_bins / (2 * math.pi))
+        saturation = np.hypot(a, b) / np.maximum(light, 5.0)
+        bins = saturation * ((c.chroma_bins - 1) / c.saturation_max)
+        return _hist2d(rows, hue, bins, n, c.hue_bins, c.chroma_bins, circular_x=True)
 
     def _shape(self, masks: np.ndarray):
         c = self.settings

@@ -189,3 +189,15 @@ def test_throughput(instances, embedder):
     rate = len(crops) / max(time.process_time() - start, 1e-9)
     print(f"\nhandcrafted: {rate:.0f} crops per CPU second ({embedder.input_size} px)")
     assert rate > 100  # a loose floor: measured about 2000 on one core
+
+
+def test_darker_exposure_changes_less_than_a_class(instances, features, embedder):
+    """Hue x chroma / L* (``saturation``): a crop under 0.55 x the light keeps a mean cosine of 0.970 to
+    itself (0.948 with hue x chroma, before issue 13), above its similarity to every other class."""
+    crops, masks, labels = instances["crops"], instances["masks"], instances["labels"]
+    _, other_max = _other_class_similarity(features, labels)
+    darker = np.clip(crops * 0.55, 0, 255).astype(np.uint8)
+    cos = np.sum(features * embedder.embed(darker, masks), axis=1)
+    print(f"\ncos to the 0.55 x darker copy {cos.mean():.3f}; above every other class {np.mean(cos > other_max):.2f}")
+    assert np.all(cos > other_max)
+    assert cos.mean() >= 0.96

@@ -5,8 +5,8 @@ The frames, their ground truth and the measures are in ``tests/realdata/frames.p
 the figures of the code before issue 13 (measured with this yardstick: OCID
 recall 7/13 at IoU 0.5, selection 6, 5, 5, 6, 6, 6 hits of 13 over the
 transforms; Kinect 7/9 objects covered, the cup only its rim; 3/9 right with
-the box taken as the support mask) and the figures after it (11/13; 8, 6, 6,
-8, 8, 8; 8/9; 6/9 with GrabCut box masks), so that a regression fails them.
+the box taken as the support mask) and the figures after it (11/13; 8 hits under
+every transform; 8/9; 6/9 with GrabCut box masks), so that a regression fails them.
 """
 
 from __future__ import annotations
@@ -51,8 +51,8 @@ def test_ocid_selection_under_support_transforms(ocid, embedder):
     frame, masks = ocid
     hits = {t: int(F.ocid_selection(frame, masks, embedder, t).sum()) for t in F.TRANSFORMS}
     print(f"\nOCID selection hits /13: {hits}")
-    assert min(hits.values()) >= 6  # before: 5 (darker, white balance)
-    assert sum(hits.values()) >= 40  # before: 34 of 78
+    assert min(hits.values()) >= 7  # before: 5 (darker, white balance)
+    assert sum(hits.values()) >= 44  # before: 34 of 78
 
 
 def test_ocid_selection_with_true_masks(ocid, embedder):
