@@ -34,6 +34,8 @@ class ClassicConfig:
     opening_px: int = 3  # side of the square opening that cleans the object mask
     hole_reach: float = 0.03  # farthest invalid pixel joined to an object, fraction of the diagonal
     hole_colour_margin: float = 1.0  # joined if colour distance to object < margin * to table
+    thin_colour_margin: float = 0.5  # plane-band pixel joins an object if colour dist < this * to table (0: off)
+    thin_max_region: float = 0.004  # objects smaller than this fraction of the image take thin parts
     lightness_weight: float = 0.5  # weight of Lab L against a, b in every colour distance
     min_region: float = 0.001  # smallest proposal, fraction of the image
     # --- splitting touching objects (RGB-D) ---
@@ -52,6 +54,7 @@ class ClassicConfig:
     max_split_depth: int = 6  # recursive split levels
     split_pixels: int = 40000  # larger regions are height-split at a resolution of this many pixels
     split_on_table: float = 0.05  # least fraction of a region in the table's hull to split it
+    smooth_step_m: float = 0.01  # parts meeting with a smaller height step also form a union (0: off)
     # --- proposals ---
     alternatives: bool = True  # also emit lower-scored alternative masks (multi-granularity)
     alternative_factor: float = 0.5  # score of an alternative relative to its primary
@@ -60,12 +63,13 @@ class ClassicConfig:
     # --- colour-only path (no depth) ---
     work_side: int = 320  # long side (px) the colour path works at
     superpixel_px: int = 8  # superpixel seed spacing at the working size, for finding the table
-    superpixel_scales: tuple[int, ...] = (8, 16)  # superpixel spacings of the object hierarchies
+    superpixel_scales: tuple[int, ...] = (8, 16, 24)  # superpixel spacings of the object hierarchies
     edge_weight: float = 0.0  # weight of the boundary colour gradient in the merge distance
     persistence_cap: float = 60.0  # merge distance a region that is never merged counts up to
     plane_link_delta: float = 7.0  # most distance of two neighbouring superpixels of the table
     plane_edge_weight: float = 0.5  # weight of their boundary's colour gradient in that distance
     max_region: float = 0.3  # largest colour-path candidate, fraction of the image
+    budget_region: float = 0.003  # colour path: smaller candidates go after the others (the filter's min area)
     seed: int = 0  # RANSAC sampling seed
 
     def __post_init__(self) -> None:
