@@ -48,7 +48,7 @@ app = typer.Typer(
     help="Few-shot semantic grasping: find an object shown in 1-5 pictures in an RGB-D scene and grasp it.",
     rich_markup_mode="rich",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
@@ -87,5 +87,6 @@ app.add_typer(cache.app, name="cache")
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point (and ``python -m sgcli``): one program name, so shell
+    completion's variable is ``_SGCLI_COMPLETE`` either way."""
+    app(prog_name="sgcli")

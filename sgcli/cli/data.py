@@ -19,11 +19,11 @@ from sgcli.cli.options import (
     QuietOpt,
     RootOpt,
     SplitFileOpt,
+    SupportModeOpt,
 )
 from sgcli.datasets.episodes import split_episodes
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.datasets.summary import summarise
-from sgcli.structures.episodes import SUPPORT_MODES
 
 app = typer.Typer(help="Inspect datasets and sampled episodes.", no_args_is_help=True)
 
@@ -82,7 +82,7 @@ def episodes(
     shots: Annotated[int, typer.Option(help="Supports per episode (k).")] = 1,
     n: Annotated[int | None, typer.Option( "-n", "--episodes", help="Number of episodes (enumerated splits: a seeded subset)." ),] = None,
     seed: Annotated[int, typer.Option(help="Sampling seed.")] = 0,
-    support_mode: Annotated[str | None, typer.Option( help=f"Support protocol: {' or '.join(SUPPORT_MODES)} (default: the split's)." ),] = None,
+    support_mode: SupportModeOpt = None,
     min_area: Annotated[float | None, typer.Option( help="Fraction of the frame a query class and a support must cover (default: the split's)." ),] = None,
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,

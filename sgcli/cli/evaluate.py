@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
@@ -12,21 +13,25 @@ from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
     CameraOpt,
+    DatasetArg,
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
     GraspAssignmentOpt,
+    JsonOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
     SplitFileOpt,
     SupportModeOpt,
+    choice,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
+from sgcli.geometry.matching import IOU_MODES
 from sgcli.report import write_report
 from sgcli.report.tables import terminal_tables
-from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
+from sgcli.stages.evaluate import MIOU_CLASSES, SKIPPED_PAIRS, EvaluateRequest, run_evaluate
 
 
 def parse_ints(text: str, what: str) -> list[int]:
@@ -37,7 +42,7 @@ def parse_ints(text: str, what: str) -> list[int]:
 
 
 def evaluate(
-    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    dataset: DatasetArg,
     split: Annotated[str, typer.Option(help="Split to evaluate.")],
     fold: Annotated[str | None, typer.Option(help="Fold(s) of a folded split: 0, 0,1 or all.")] = None,
     shots: Annotated[str, typer.Option(help="Shot counts, e.g. 1 or 1,5.")] = "1",
@@ -47,9 +52,9 @@ def evaluate(
     embedder: EmbedderOpt = "handcrafted",
     support_mode: SupportModeOpt = None,
     finetune_steps: Annotated[int, typer.Option(help="Evaluate the episodes `score --finetune-steps N` wrote (0: the cached-embedding ones).")] = 0,
-    iou_mode: Annotated[str, typer.Option(help="Grasp IoU: exact (polygons), raster (GG-CNN's pixel counting, unclipped as GG-CNN) or raster-clip (pixels clipped to the frame).")] = "exact",
-    miou_classes: Annotated[str, typer.Option(help="mIoU over all the split's classes, one without episode scoring 0 (PFENet), or over the classes seen.")] = "all",
-    skipped_pairs: Annotated[str, typer.Option(help="Pairs OCID's enumeration skips for a grasp-less instance: COCO misses (GSMR-CNN) or drop them.")] = "miss",
+    iou_mode: Annotated[choice(IOU_MODES), typer.Option(help="Grasp IoU: exact (polygons), raster (GG-CNN's pixel counting, unclipped as GG-CNN) or raster-clip (pixels clipped to the frame).")] = "exact",
+    miou_classes: Annotated[choice(MIOU_CLASSES), typer.Option(help="mIoU over all the split's classes, one without episode scoring 0 (PFENet), or over the classes seen.")] = "all",
+    skipped_pairs: Annotated[choice(SKIPPED_PAIRS), typer.Option(help="Pairs OCID's enumeration skips for a grasp-less instance: COCO misses (GSMR-CNN) or drop them.")] = "miss",
     out: Annotated[Path | None, typer.Option("--out", "--output", help="Results folder (default: results/ beside the episodes in the cache).", show_default=False)] = None,
     report: Annotated[Path | None, typer.Option(help="Also write an HTML report here: metrics, per-class charts, pictures of sampled and worst episodes.")] = None,
     device: DeviceOpt = "cpu",
@@ -58,14 +63,11 @@ def evaluate(
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = DEFAULT_CACHE,
+    as_json: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     """mIoU, FB-IoU, COCO AP / AP50 / AR1, A_sem and A_semGR of scored episodes."""
-    if iou_mode not in ("exact", "raster", "raster-clip"):
-        raise ConfigError(f"--iou-mode {iou_mode!r}: choose exact, raster or raster-clip")
-    if miou_classes not in ("all", "seen"):
-        raise ConfigError(f"--miou-classes {miou_classes!r}: choose all or seen")
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     n_folds = reader.folded_splits.get(split)
     if fold == "all":
@@ -88,11 +90,15 @@ def evaluate(
     for r in runs:
         for w in r.extra["warnings"]:
             err_console.print(f"warning: {r.split} fold {r.fold}, {r.shots}-shot: {w}", highlight=False, soft_wrap=True)
-    title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"
-    for table in terminal_tables([r.to_json() for r in runs], title):
-        console.print(table.to_rich())
-    console.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)")
+    say = err_console if as_json else console  # --json: stdout holds the JSON only
+    if as_json:
+        typer.echo(json.dumps({"results_json": str(results_json), **json.loads(results_json.read_text())}, indent=2))
+    else:
+        title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"
+        for table in terminal_tables([r.to_json() for r in runs], title):
+            console.print(table.to_rich())
+    say.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)", markup=False, highlight=False)
     if report is not None:
         with progress_bar("report") as progress:
             page = write_report(reader, results_json, request.run, report, seed=seed, progress=progress)
-        console.print(f"report: {page}")
+        say.print(f"report: {page}", markup=False, highlight=False)

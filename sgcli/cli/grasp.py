@@ -8,13 +8,15 @@ from typing import Annotated
 
 import typer
 
-from sgcli.cli._console import console, warn_collapsed
+from sgcli.cli._console import console, err_console, warn_collapsed
 from sgcli.cli.options import (
     DEFAULT_SUPPORTS,
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    JsonOpt,
     QuietOpt,
+    SamModelOpt,
     SegmentatorOpt,
     SupportsDirOpt,
 )
@@ -31,7 +33,7 @@ def grasp(
     depth: Annotated[Path, typer.Option(help="Registered depth: uint16 png in mm, or .npy in metres.")],
     intrinsics: Annotated[Path, typer.Option(help="K.json, GraspNet meta.mat or camK.npy.")],
     support: Annotated[list[str], typer.Option(help="image.png:mask.png, or a support set name / folder (repeatable).")],
-    out: Annotated[Path, typer.Option(help="The grasp as JSON.")] = Path("grasp.json"),
+    out: Annotated[Path, typer.Option(help="The grasp as JSON (-: on stdout, the summary line on stderr).")] = Path("grasp.json"),
     overlay: Annotated[Path | None, typer.Option(help="Also write a PNG of the decision.")] = None,
     segmentator: SegmentatorOpt = "classic",
     embedder: EmbedderOpt = "handcrafted",
@@ -40,11 +42,12 @@ def grasp(
     max_opening: Annotated[float, typer.Option(help="Gripper stroke in metres: wider grasps are passed over for the next-best (none fits: exit 3).")] = 0.08,
     finger_depth: Annotated[float, typer.Option(help="Metres the fingertips may reach below the object's top; grasp depth = min(height / 2, this).")] = 0.03,
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint for --segmentator sam.")] = None,
-    sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.")] = "vit_h",
+    sam_model: SamModelOpt = "vit_h",
     checkpoint: Annotated[Path | None, typer.Option(help="PMF / DINO checkpoint for --embedder pmf|dino.")] = None,
     supports_dir: SupportsDirOpt = DEFAULT_SUPPORTS,
     depth_factor: Annotated[float, typer.Option(help="Depth png units per metre.")] = 1000.0,
     device: DeviceOpt = "cpu",
+    as_json: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
@@ -74,7 +77,15 @@ def grasp(
         finger_depth=finger_depth,
     )
     result = pipeline.grasp(image, depth_m, K, supports)
-    atomic_write_text(out, json.dumps(result.to_json(), indent=2))
+    payload = json.dumps(result.to_json(), indent=2)
+    to_stdout = str(out) == "-"
+    if not to_stdout:
+        atomic_write_text(out, payload)
+    if to_stdout or as_json:
+        typer.echo(payload)
+    # With the JSON on stdout, the human line goes to stderr so stdout stays one JSON document.
+    say = err_console if to_stdout or as_json else console
+    wrote = "wrote the JSON to stdout" if to_stdout else f"wrote {out}"
     if overlay is not None:
         from sgcli.datasets.imageio import write_png
         from sgcli.report.drawing import grasp_overlay
@@ -83,7 +94,7 @@ def grasp(
         mask = rle_utils.decode_one(result.mask_rle) if result.mask_rle is not None else None
         write_png(overlay, grasp_overlay(image, mask, result.grasp_px))
     if not result.found:
-        console.print(f"not found: {result.reason} ({len(result.candidates)} candidates); wrote {out}", markup=False, soft_wrap=True)
+        say.print(f"not found: {result.reason} ({len(result.candidates)} candidates); {wrote}", markup=False, soft_wrap=True)
         raise typer.Exit(NOT_FOUND)
     g = result.grasp_px
     where = (
@@ -94,7 +105,9 @@ def grasp(
     )
     if result.grasp_rank:
         where += f"; ranked grasp {result.grasp_rank} (the better ones open wider than {max_opening:.3f} m)"
-    console.print(
+    say.print(
         f"grasp at ({g[0]:.1f}, {g[1]:.1f}) px, {g[2]:+.2f} rad, {g[3]:.1f} px wide ({result.grasp_source}), "
-        f"similarity {result.similarity:.3f}{where}; wrote {out}"
+        f"similarity {result.similarity:.3f}{where}; {wrote}",
+        markup=False,
+        highlight=False,
     )

@@ -6,30 +6,56 @@ them); ``--root`` falls back to the dataset's own variable (``GRASPNET_ROOT`` or
 ``OCID_ROOT``, by the DATASET argument) in :func:`sgcli.datasets.registry.resolve_root`,
 since one option cannot name two variables by dataset. ``--quiet`` and ``--debug`` are
 accepted before the command and after it.
+
+Every option with a fixed set of values is a ``Literal`` of the names its owner defines
+(the registries for datasets, segmentators and embedders; the module of each idea for the
+rest), so ``--help`` lists them as ``<a|b|c>``, shell completion offers them, Typer refuses
+another value with exit code 2, and a backend added to a registry appears without a change
+here. The values stay plain strings.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
 from sgcli.cli._console import state
+from sgcli.datasets.graspnet import CAMERAS
+from sgcli.datasets.ocid import GRASP_ASSIGNMENTS
+from sgcli.datasets.registry import DATASETS
+from sgcli.fewshot.registry import EMBEDDERS
+from sgcli.segment.registry import SAM_MODELS, SEGMENTATORS
+from sgcli.structures.episodes import SUPPORT_MODES
 
-DatasetArg = Annotated[str, typer.Argument(help="graspnet or ocid.", show_default=False)]
+
+def choice(names):
+    """A ``Literal`` of ``names`` (a registry or a tuple): Typer shows, completes and checks them."""
+    return Literal[tuple(names)]
+
+
+Dataset = choice(DATASETS)
+Segmentator = choice(SEGMENTATORS)
+Embedder = choice(EMBEDDERS)
+Camera = choice(CAMERAS)
+SupportMode = choice(SUPPORT_MODES)
+GraspAssignment = choice(GRASP_ASSIGNMENTS)
+SamModel = choice(SAM_MODELS)
+
+DatasetArg = Annotated[Dataset, typer.Argument(help="The dataset's reader.", show_default=False)]
 RootOpt = Annotated[
     Path | None,
     typer.Option(
         help="Dataset root (else the env var GRASPNET_ROOT or OCID_ROOT, by DATASET).", show_default=False
     ),
 ]
-CameraOpt = Annotated[str, typer.Option(help="GraspNet camera: kinect or realsense.")]
+CameraOpt = Annotated[Camera, typer.Option(help="GraspNet camera.")]
 SplitFileOpt = Annotated[
     Path | None, typer.Option(help="JSON split file (default: <root>/splits.json if present).", show_default=False)
 ]
 GraspAssignmentOpt = Annotated[
-    str | None,
+    GraspAssignment | None,
     typer.Option(
         help="OCID: which instance of its class a grasp belongs to: bbox (every instance whose box "
         "holds its centre, GSMR-CNN's; the default) or mask (the one whose mask holds its centre pixel).",
@@ -48,15 +74,16 @@ FoldOpt = Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 
 ShotsOpt = Annotated[int, typer.Option(help="Supports per episode (k).")]
 SeedOpt = Annotated[int, typer.Option(help="Seed of the episodes (and of what depends on them).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for machines.")]
-SegmentatorOpt = Annotated[str, typer.Option(help="Segmentator: whose candidates (sam, classic, coco-json).")]
+SegmentatorOpt = Annotated[Segmentator, typer.Option(help="Segmentator: whose candidates.")]
 EmbedderOpt = Annotated[
-    str,
-    typer.Option("--embedder", "--scorer", help="Embedder of the few-shot classifier: handcrafted, pmf or dino (--scorer: its old name)."),
+    Embedder,
+    typer.Option("--embedder", "--scorer", help="Embedder of the few-shot classifier (--scorer: its old name)."),
 ]
 SupportModeOpt = Annotated[
-    str | None,
-    typer.Option(help="Support mode: other-image or same-image (default: the split's).", show_default=False),
+    SupportMode | None,
+    typer.Option(help="Support mode (default: the split's).", show_default=False),
 ]
+SamModelOpt = Annotated[SamModel, typer.Option(help="SAM's model size (its checkpoint's).")]
 FinetuneStepsOpt = Annotated[
     int, typer.Option(help="The episodes `score --finetune-steps N` wrote (0: the cached-embedding ones).")
 ]

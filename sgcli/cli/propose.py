@@ -12,13 +12,16 @@ from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
     CameraOpt,
+    DatasetArg,
     DebugOpt,
     DeviceOpt,
     GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
+    SamModel,
     SegmentatorOpt,
     SplitFileOpt,
+    choice,
     refuse_foreign_options,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
@@ -33,7 +36,7 @@ FILTER = "Candidate filter"
 
 def propose(
     ctx: typer.Context,
-    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    dataset: DatasetArg,
     segmentator: SegmentatorOpt = "classic",
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
@@ -47,7 +50,7 @@ def propose(
     force: Annotated[bool, typer.Option(help="Replace a cache written with another configuration.")] = False,
     device: DeviceOpt = "cpu",
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint (sam_vit_h_4b8939.pth ...).", rich_help_panel=SAM)] = None,
-    sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.", rich_help_panel=SAM)] = "vit_h",
+    sam_model: Annotated[SamModel, typer.Option(help="SAM's model size (its checkpoint's).", rich_help_panel=SAM)] = "vit_h",
     points_per_side: Annotated[int, typer.Option(help="Point-prompt grid size.", rich_help_panel=SAM)] = 32,
     points_per_batch: Annotated[int, typer.Option(help="Prompts per forward pass.", rich_help_panel=SAM)] = 64,
     pred_iou_thresh: Annotated[float, typer.Option(help="Keep masks with predicted IoU above this.", rich_help_panel=SAM)] = 0.88,
@@ -58,7 +61,7 @@ def propose(
     images_json: Annotated[Path | None, typer.Option(help="coco-json: COCO file whose images map ids to file names.")] = None,
     min_area: Annotated[float, typer.Option(help="Drop candidates under this fraction of the image.", rich_help_panel=FILTER)] = 0.003,
     min_inside: Annotated[float, typer.Option(help="Drop candidates with less of their pixels inside the filled plane.", rich_help_panel=FILTER)] = 0.5,
-    plane_fill: Annotated[str, typer.Option(help=f"Fill the plane mask by: {' or '.join(PLANE_FILLS)}.", rich_help_panel=FILTER)] = "convex-hull",
+    plane_fill: Annotated[choice(PLANE_FILLS), typer.Option(help="How the plane mask is filled.", rich_help_panel=FILTER)] = "convex-hull",
     no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep every proposal (no plane removed).", rich_help_panel=FILTER)] = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,

@@ -12,6 +12,7 @@ from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
     CameraOpt,
+    DatasetArg,
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
@@ -20,6 +21,7 @@ from sgcli.cli.options import (
     RootOpt,
     SegmentatorOpt,
     SplitFileOpt,
+    SupportModeOpt,
     refuse_foreign_options,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
@@ -28,14 +30,13 @@ from sgcli.fewshot.crops import CropConfig
 from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.registry import build_embedder
 from sgcli.stages.score import ScoreRequest, run_calibration, run_score
-from sgcli.structures.episodes import SUPPORT_MODES
 
 MODEL = "Scorer options"
 
 
 def score(
     ctx: typer.Context,
-    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    dataset: DatasetArg,
     split: Annotated[str, typer.Option(help="Split whose episodes are scored.")],
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
     shots: Annotated[int, typer.Option(help="Supports per episode (k).")] = 1,
@@ -47,7 +48,7 @@ def score(
     camera: CameraOpt = "kinect",
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
-    support_mode: Annotated[str | None, typer.Option(help=f"{' or '.join(SUPPORT_MODES)} (default: the split's protocol).")] = None,
+    support_mode: SupportModeOpt = None,
     min_area: Annotated[float | None, typer.Option(help="Fraction of the frame a query class and support must cover.")] = None,
     multi_instance: Annotated[bool, typer.Option(help="Keep every candidate above --threshold; 'absent' when none.")] = False,
     threshold: Annotated[float | None, typer.Option(help="Cosine similarity threshold of --multi-instance.")] = None,

@@ -13,6 +13,7 @@ from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
     CameraOpt,
+    DatasetArg,
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
@@ -50,7 +51,7 @@ def _evaluated_row(run: RunLayout, key: EpisodesKey, results: Path | None, i: in
 
 
 def show(
-    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    dataset: DatasetArg,
     split: Annotated[str, typer.Option(help="Split of the episodes file.")],
     fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
     shots: Annotated[int, typer.Option(help="Shots of the episodes file.")] = 1,

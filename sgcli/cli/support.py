@@ -9,7 +9,14 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import console
-from sgcli.cli.options import DEFAULT_SUPPORTS, DebugOpt, DeviceOpt, QuietOpt, SupportsDirOpt
+from sgcli.cli.options import (
+    DEFAULT_SUPPORTS,
+    DebugOpt,
+    DeviceOpt,
+    QuietOpt,
+    SamModelOpt,
+    SupportsDirOpt,
+)
 
 app = typer.Typer(help="Reusable support sets (pictures of a target with masks).", no_args_is_help=True)
 
@@ -21,7 +28,7 @@ def support_add(
     mask: Annotated[Path | None, typer.Option(help="The target's mask (png, non-zero = target).")] = None,
     box: Annotated[str | None, typer.Option(help="x,y,w,h box around the target (SAM box prompt with --sam-checkpoint).")] = None,
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint for the box prompt.")] = None,
-    sam_model: Annotated[str, typer.Option(help="vit_h, vit_l or vit_b.")] = "vit_h",
+    sam_model: SamModelOpt = "vit_h",
     supports_dir: SupportsDirOpt = DEFAULT_SUPPORTS,
     device: DeviceOpt = "cpu",
     quiet: QuietOpt = False,

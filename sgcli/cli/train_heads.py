@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
@@ -12,14 +13,17 @@ from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
     CameraOpt,
+    DatasetArg,
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
     GraspAssignmentOpt,
+    JsonOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
     SplitFileOpt,
+    choice,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.grasp.heads import HEADS, PRESETS
@@ -28,12 +32,12 @@ from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
 
 
 def train_heads_command(
-    dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
+    dataset: DatasetArg,
     split: Annotated[str, typer.Option(help="Split whose episodes train the heads.")] = "train",
-    preset: Annotated[str, typer.Option(help=f"Channel widths and grid size: {', '.join(PRESETS)}.")] = "cpu",
+    preset: Annotated[choice(PRESETS), typer.Option(help="Channel widths and grid size.")] = "cpu",
     epochs: Annotated[int, typer.Option(help="Train each head to this many epochs (resumes a checkpoint).")] = 10,
     heads: Annotated[str, typer.Option(help="Comma-separated heads to train.")] = ",".join(HEADS),
-    heatmap: Annotated[str, typer.Option(help=f"H_q source: {' or '.join(HEATMAP_SOURCES)} (gt: the ground-truth mask).")] = "candidate",
+    heatmap: Annotated[choice(HEATMAP_SOURCES), typer.Option(help="H_q source (gt: the ground-truth mask).")] = "candidate",
     shots: Annotated[int, typer.Option(help="Shots of the episodes file to train on.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the episodes file, and of training.")] = 0,
     segmentator: SegmentatorOpt = "classic",
@@ -41,8 +45,8 @@ def train_heads_command(
     out: Annotated[Path | None, typer.Option(help="Checkpoint path (default: in the cache).")] = None,
     batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
-    loss_region: Annotated[str, typer.Option(help=f"Where the angle and width losses count: {' or '.join(LOSS_REGIONS)} (all: FSG-Net's, every pixel with class weights; graspable: only where the decoder reads them).")] = "all",
-    keep: Annotated[str, typer.Option(help=f"Whose weights each head keeps: {' or '.join(KEEP)} (best: the best epoch on the held-out frames).")] = "last",
+    loss_region: Annotated[choice(LOSS_REGIONS), typer.Option(help="Where the angle and width losses count (all: FSG-Net's, every pixel with class weights; graspable: only where the decoder reads them).")] = "all",
+    keep: Annotated[choice(KEEP), typer.Option(help="Whose weights each head keeps (best: the best epoch on the held-out frames).")] = "last",
     validation_fraction: Annotated[float, typer.Option(help="Share of the split's frames held out for the per-epoch figures and the best epoch.")] = 0.1,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,
@@ -50,6 +54,7 @@ def train_heads_command(
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
     cache: CacheOpt = DEFAULT_CACHE,
+    as_json: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
@@ -60,6 +65,7 @@ def train_heads_command(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
         embedder, out, batch_size, lr, device, loss_region, validation_fraction, keep,
     )  # fmt: skip
+    say = err_console if as_json else console  # --json: stdout holds the JSON only
     with progress_bar("train") as bar:
         # One bar over every head and epoch (a resumed run starts part-way along it).
         head_index = {h: i for i, h in enumerate(chosen)}
@@ -71,16 +77,30 @@ def train_heads_command(
         def epoch_report(head, epoch, figures, collapse):
             shown = ", ".join(f"{k} {v:.3f}" for k, v in figures.items())
             note = f" [collapsed: {collapse}]" if collapse else ""
-            console.print(f"{head:8s} epoch {epoch + 1}/{epochs}: held out {shown}{note}", highlight=False, markup=False)
+            say.print(f"{head:8s} epoch {epoch + 1}/{epochs}: held out {shown}{note}", highlight=False, markup=False)
 
         summary = run_train_heads(request, progress, epoch_report)
     checkpoint = summary.checkpoint
+    warning = checkpoint.warning()
+    if as_json:
+        per_head = {
+            head: {
+                "epochs": checkpoint.epochs.get(head, 0),
+                "losses": checkpoint.losses.get(head, []),
+                "best_epoch": checkpoint.best_epoch.get(head),
+                "validation": checkpoint.validation.get(head, []),
+                "collapsed": checkpoint.collapsed.get(head),
+            }
+            for head in chosen
+        }
+        payload = {"checkpoint": str(summary.path), "samples": summary.samples, "preset": preset,
+                   "heatmap": heatmap, "heads": per_head, "warning": warning or None}  # fmt: skip
+        typer.echo(json.dumps(payload, indent=2))
     for head in chosen:
         losses = checkpoint.losses.get(head, [])
         trend = f"{losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "no epoch run"
         best = checkpoint.best_epoch.get(head)
-        console.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, best held-out epoch {best}")
-    console.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}")
-    warning = checkpoint.warning()
+        say.print(f"{head:8s} {checkpoint.epochs.get(head, 0)} epochs, loss {trend}, best held-out epoch {best}")
+    say.print(f"{summary.path}: {summary.samples} samples, preset {preset}, heatmap {heatmap}", markup=False, highlight=False)
     if warning:
         err_console.print(f"warning: {warning}", highlight=False, soft_wrap=True, markup=False)

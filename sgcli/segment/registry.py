@@ -74,6 +74,10 @@ def build_coco_json(
     return CocoJsonSegmentator(predictions, dataset, images_json)
 
 
+#: SAM's model sizes (``sgcli.segment.sam.MODELS`` holds their widths; named here without
+#: importing torch, for ``--sam-model``'s choices)
+SAM_MODELS = ("vit_h", "vit_l", "vit_b")
+
 SEGMENTATORS: dict[str, Callable[..., Segmentator]] = checked_builders(
     "segmentator",
     {

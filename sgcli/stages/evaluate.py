@@ -53,6 +53,8 @@ from sgcli.structures.proposals import soft_heatmap
 
 #: what ``evaluate`` does with the pairs an enumerated protocol skipped for a grasp-less instance
 SKIPPED_PAIRS = ("miss", "drop")
+#: mIoU over every class of the split (PFENet) or over the classes seen in episodes
+MIOU_CLASSES = ("all", "seen")
 
 
 @dataclass(frozen=True)
@@ -226,8 +228,8 @@ def evaluate_run(
     gt_path, dt_path = coco.write(coco_folder)
     ap = coco_metrics(gt_path, dt_path)
     fold = int(results.attrs.get("fold", -1))
-    if miou_classes not in ("all", "seen"):
-        raise ValueError(f"miou_classes must be 'all' or 'seen', got {miou_classes!r}")
+    if miou_classes not in MIOU_CLASSES:
+        raise ValueError(f"miou_classes must be one of {MIOU_CLASSES}, got {miou_classes!r}")
     classes = None  # "all": the fold's classes, an absent one scoring 0 (PFENet); "seen": those seen
     if miou_classes == "all":
         classes = dataset.split_spec(str(results.attrs.get("split")), None if fold < 0 else fold).classes

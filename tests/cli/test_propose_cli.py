@@ -66,7 +66,7 @@ def test_propose_bad_input(synth_root, predictions, tmp_path):
         (["--segmentator", "coco-json", "--predictions", not_coco], "not_coco.json: not COCO results"),
         (["--segmentator", "coco-json", "--predictions", no_frame], "no_frame.json: names no frame"),
         (["--segmentator", "coco-json", "--predictions", tmp_path / "none.json"], "none.json: predictions file not found"),
-        (["--segmentator", "nope"], "unknown segmentator"),
+        (["--segmentator", "nope"], "'nope' is not one of 'sam'"),  # Typer checks the choices
         (["--plane-fill", "blur"], "--plane-fill"),
     ]
     for extra, needle in cases:
