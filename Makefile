@@ -26,11 +26,20 @@ OC := --root $(OCID_ROOT) --cache $(CACHE) --grasp-assignment bbox
 SAM := --segmentator sam
 PMF := --segmentator sam --embedder pmf --checkpoint $(PMF_CKPT) --device $(DEVICE)
 
-require = $(if $($(1)),,$(error $(1) is not set: $(2)))
+# What each paper target needs: every variable is checked at once, and that its path exists, so
+# one message says all that is missing.
+WHAT_GRASPNET_ROOT := the folder holding GraspNet-1B's scenes/
+WHAT_OCID_ROOT := the folder holding OCID-grasp's data_split/
+WHAT_SAM_CKPT := the path of sam_vit_h_4b8939.pth
+WHAT_PMF_CKPT := the path of PMF's md_full_128x128_dinosmall_fp16_lr5e-5/best.pth
+# $(call need,VAR): a complaint about VAR (unset, or a path that does not exist), else nothing
+need = $(if $($(1)),$(if $(wildcard $($(1))),,$(1)=$($(1)) does not exist: set it to $(WHAT_$(1));),$(1) is not set: $(WHAT_$(1));)
+# $(call check,VARS): stop with every complaint about VARS in one message
+check = $(if $(strip $(foreach v,$(1),$(call need,$(v)))),$(error $@ needs $(strip $(foreach v,$(1),$(call need,$(v)))) see docs/reproduce.md))
 # SKIP_PROPOSE=1: the candidates were written elsewhere (e.g. as shards by a SLURM array).
 PROPOSE = $(if $(SKIP_PROPOSE),@echo "skipping: sgcli propose",$(SGCLI) propose)
 
-.PHONY: install test lint demo clean graspnet10i graspnet-grasp ocid paper check-graspnet check-ocid
+.PHONY: install test lint demo clean graspnet10i graspnet-grasp ocid paper check-graspnet check-ocid check-paper
 
 install: $(STAMP)
 
@@ -64,17 +73,16 @@ demo: $(STAMP)
 	done
 
 check-graspnet:
-	$(call require,GRASPNET_ROOT,the folder holding GraspNet-1B's scenes/ (see docs/reproduce.md))
-	$(call require,SAM_CKPT,the path of sam_vit_h_4b8939.pth)
-	$(call require,PMF_CKPT,the path of PMF's md_full_128x128_dinosmall_fp16_lr5e-5/best.pth)
+	$(call check,GRASPNET_ROOT SAM_CKPT PMF_CKPT)
 
 check-ocid:
-	$(call require,OCID_ROOT,the folder holding OCID-grasp's data_split/)
-	$(call require,SAM_CKPT,the path of sam_vit_h_4b8939.pth)
-	$(call require,PMF_CKPT,the path of PMF's md_full_128x128_dinosmall_fp16_lr5e-5/best.pth)
+	$(call check,OCID_ROOT SAM_CKPT PMF_CKPT)
+
+check-paper:
+	$(call check,GRASPNET_ROOT OCID_ROOT SAM_CKPT PMF_CKPT)
 
 # Table I: Graspnet-10i mIoU, folds 0-3 x 1 and 5 shots, SAM + PMF.
-graspnet10i: $(STAMP) check-graspnet
+graspnet10i: check-graspnet $(STAMP)
 	$(PROPOSE) graspnet $(GN) --split 10i --fold 0 $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE)
 	for k in 1 5; do for f in 0 1 2 3; do \
 	  $(SGCLI) score graspnet $(GN) --split 10i --fold $$f --shots $$k --episodes $(SEG_EPISODES) $(PMF) || exit 1; \
@@ -82,7 +90,7 @@ graspnet10i: $(STAMP) check-graspnet
 	$(SGCLI) evaluate graspnet $(GN) --split 10i --fold all --shots 1,5 --segmentator sam --embedder pmf
 
 # Table II: grasping on similar and novel objects, 1 and 5 shots (heads trained on train).
-graspnet-grasp: $(STAMP) check-graspnet
+graspnet-grasp: check-graspnet $(STAMP)
 	for s in train similar novel; do \
 	  $(PROPOSE) graspnet $(GN) --split $$s $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE) || exit 1; \
 	done
@@ -97,7 +105,7 @@ graspnet-grasp: $(STAMP) check-graspnet
 	done
 
 # Table III: OCID-grasp object-wise split, 1 shot (GSMR-CNN's same-image supports).
-ocid: $(STAMP) check-ocid
+ocid: check-ocid $(STAMP)
 	for s in object-train object; do \
 	  $(PROPOSE) ocid $(OC) --split $$s $(SAM) --sam-checkpoint $(SAM_CKPT) --sam-model $(SAM_MODEL) --device $(DEVICE) || exit 1; \
 	done
@@ -107,7 +115,7 @@ ocid: $(STAMP) check-ocid
 	$(SGCLI) evaluate ocid $(OC) --split object --shots 1 --segmentator sam --embedder pmf --device $(DEVICE) \
 	  --heads $(CACHE)/ocid/sam+pmf/heads-$(HEADS_PRESET)-object-train.pt
 
-paper: graspnet10i graspnet-grasp ocid
+paper: check-paper graspnet10i graspnet-grasp ocid
 
 clean:
 	rm -rf $(DEMO_DIR) .pytest_cache
