@@ -7,12 +7,14 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.padding import Padding
 from rich.table import Table
+from rich.text import Text
 
 from sgcli.cli._console import console
 from sgcli.cli.options import DEFAULT_CACHE, CacheOpt, DebugOpt, QuietOpt
 from sgcli.errors import SgcliError
-from sgcli.store.inspect import list_caches, verify_candidates
+from sgcli.store.inspect import list_caches, verify_cache
 
 app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)
 
@@ -32,33 +34,50 @@ def ls(
     table = Table(title=f"caches in {cache}")
     for column in ("file", "schema", "dataset", "by", "config", "frames", "rows", "complete", "MB"):
         table.add_column(column, justify="right" if column in ("frames", "rows", "MB") else "left")
-    for e in entries:
-        table.add_row(
-            str(Path(e.path).relative_to(cache)),
-            e.schema,
-            e.dataset,
-            e.producer,
-            e.config_hash,
-            str(e.frames),
-            str(e.rows),
-            "yes" if e.complete else "[yellow]no[/]",
-            f"{e.bytes / 1e6:.2f}",
+    rows = [
+        (
+            str(Path(e.path).relative_to(cache)), e.schema, e.dataset, e.producer, e.config_hash,
+            str(e.frames), str(e.rows), "yes" if e.complete else "no", f"{e.bytes / 1e6:.2f}",
         )
-    console.print(table)
+        for e in entries
+    ]  # fmt: skip
+    for row in rows:
+        table.add_row(*row)
+    if console.measure(table, options=console.options.update_width(10_000)).maximum <= console.width:
+        console.print(table)
+        return
+    # Too narrow for the table (an 80-column terminal): each file on its line, whole, and its
+    # details indented below it, rather than every cell cut.
+    console.print(f"caches in {cache}", markup=False, highlight=False)
+    for file, schema, dataset, by, config, frames, n_rows, complete, mb in rows:
+        details = [schema, dataset] + ([f"by {by}"] if by else []) + ([f"config {config}"] if config else [])
+        counts = f"{n_rows} episodes" if schema.startswith("sgcli.episodes/") else f"{frames} frames, {n_rows} rows"
+        details += [counts, "complete" if complete == "yes" else "NOT complete", f"{mb} MB"]
+        console.print(file, markup=False, highlight=False)
+        console.print(Padding(Text(", ".join(details)), (0, 0, 0, 4), expand=False), soft_wrap=False)
 
 
 @app.command("verify")
 def verify(
-    path: Annotated[Path, typer.Argument(help="A candidates .h5 file.")],
+    path: Annotated[Path, typer.Argument(help="A cache file: candidates, embeddings, episodes or index .h5, heads .pt, results .json.")],
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
-    """Check a candidates file: offsets, mask decoding, areas, boxes, heatmaps."""
+    """Check a cache file of any kind, and say which stage rewrites it if it is unsound."""
     if not path.is_file():
         raise SgcliError(f"{path}: no such file; `sgcli cache ls` lists the caches")
-    problems = verify_candidates(path)
-    if problems:
-        for p in problems:
-            console.print(f"[red]x[/] {p}")
-        raise SgcliError(f"{path}: {len(problems)} problem(s); delete it and rerun `sgcli propose`")
-    console.print(f"[green]ok[/] {path}")
+    if path.suffix == ".pt":
+        from sgcli.grasp.checkpoint import HeadsCheckpoint
+
+        checkpoint = HeadsCheckpoint.load(path)  # an unreadable one raises, naming train-heads
+        epochs = ", ".join(f"{h} {n} epochs" for h, n in checkpoint.epochs.items())
+        console.print(f"[green]ok[/] {path} (heads checkpoint, preset {checkpoint.preset.name}: {epochs})", highlight=False)
+        return
+    check = verify_cache(path)
+    if not check.ok:
+        for p in check.problems:
+            console.print("[red]x[/] ", end="")
+            console.print(p, markup=False, highlight=False)
+        raise SgcliError(f"{path}: {len(check.problems)} problem(s) in this {check.kind} file; {check.advice}")
+    console.print("[green]ok[/] ", end="")
+    console.print(f"{path} ({check.kind}: {check.summary})", markup=False, highlight=False)

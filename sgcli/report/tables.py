@@ -98,14 +98,19 @@ class Table:
         return f"<table><tr>{head}</tr>" + "".join(body) + "</table>"
 
     def to_rich(self):
-        """A ``rich.table.Table`` that folds its headers rather than cutting them."""
+        """A ``rich.table.Table`` that fits 80 columns: a column no row fills (``fold`` of an
+        unfolded split) is left out, and a header of two words takes two lines
+        (``A_semGR`` over ``rule``) rather than being cut; a cell folds only when even that is
+        too wide."""
         from rich.table import Table as RichTable
 
+        kept = [j for j in range(len(self.columns)) if any(row[j] for row in self.rows) or not self.rows]
         table = RichTable(title=self.title)
-        for j, c in enumerate(self.columns):
-            table.add_column(c, justify="left" if j < self.left else "right", overflow="fold")
+        for j in kept:
+            header = self.columns[j].replace(" ", "\n", 1)
+            table.add_column(header, justify="left" if j < self.left else "right", overflow="fold")
         for i, row in enumerate(self.rows):
-            table.add_row(*row, style="bold" if i in self.emphasis else None)
+            table.add_row(*(row[j] for j in kept), style="bold" if i in self.emphasis else None)
         return table
 
 
@@ -140,37 +145,46 @@ GRASP_KEYS = frozenset(k for k, _ in METRICS if k.startswith("a_sem"))
 
 def terminal_tables(runs: Sequence[Mapping], title: str) -> list[Table]:
     """The metrics as they fit a terminal: segmentation and grasping in two tables when there
-    are grasps (each narrow enough for 80 columns), else one."""
+    are grasps (each narrow enough for 80 columns: the grasp table leaves out the episode
+    counts, the same as in the one above it), else one."""
     segmentation = metrics_table(runs, title, only=lambda k: k not in GRASP_KEYS)
     if not any(r.get("a_sem") is not None for r in runs):
         return [segmentation]
-    grasping = metrics_table(runs, f"{title}: grasps (heads, mask-axis rule, oracle)", only=GRASP_KEYS.__contains__)
+    grasping = metrics_table(
+        runs, f"{title}: grasps (heads, mask-axis rule, oracle)", only=GRASP_KEYS.__contains__, episodes=False
+    )
     return [segmentation, grasping]
 
 
 def metrics_table(
-    runs: Sequence[Mapping], title: str, with_seconds: bool = False, run_names: bool = False, only=None
+    runs: Sequence[Mapping],
+    title: str,
+    with_seconds: bool = False,
+    run_names: bool = False,
+    only=None,
+    episodes: bool = True,
 ) -> Table:
     """One row per run (fold, shots, episodes, metrics), then the mean over folds per shot count
     when several folds were evaluated. ``run_names``: one ``run`` column (:func:`run_name`)
-    instead of fold and shots; ``only``: a test on the metric keys to show."""
+    instead of fold and shots; ``only``: a test on the metric keys to show; ``episodes``: an
+    episodes column."""
     folds = {r.get("fold") for r in runs}
     means = mean_over_folds(runs) if len(folds) > 1 else {}
     shown = [(k, label) for k, label in _shown(runs, means) if only is None or only(k)]
     labels = ["run"] if run_names else ["fold", "shots"]
-    columns = labels + ["episodes"] + [label for _, label in shown]
+    columns = labels + (["episodes"] if episodes else []) + [label for _, label in shown]
     table = Table(title, columns + (["seconds"] if with_seconds else []), left=1)
     for r in runs:
         if run_names:
             cells = [run_name(r)]
         else:
             cells = ["" if r.get("fold") is None else str(r["fold"]), str(r["shots"])]
-        cells += [str(r["episodes"])] + [pct(r.get(k)) for k, _ in shown]
+        cells += ([str(r["episodes"])] if episodes else []) + [pct(r.get(k)) for k, _ in shown]
         table.add(cells + ([f"{float(r.get('seconds', 0)):.1f}"] if with_seconds else []))
     for k, m in means.items():
-        episodes = sum(int(r["episodes"]) for r in runs if str(r["shots"]) == k)
+        count = sum(int(r["episodes"]) for r in runs if str(r["shots"]) == k)
         cells = [f"mean, {k}-shot"] if run_names else ["mean", k]
-        cells += [str(episodes)] + [pct(m.get(key)) for key, _ in shown]
+        cells += ([str(count)] if episodes else []) + [pct(m.get(key)) for key, _ in shown]
         table.add(cells + ([""] if with_seconds else []), emphasis=True)
     return table
 

@@ -1,4 +1,10 @@
-"""Listing and verifying cache files (``sgcli cache ls`` / ``sgcli cache verify``)."""
+"""Listing and verifying cache files (``sgcli cache ls`` / ``sgcli cache verify``).
+
+:func:`verify_cache` checks any HDF5 cache file by its ``schema`` attr (candidates, candidate and
+support embeddings, episodes, the instance index) and a results JSON of ``evaluate``, and says
+which stage rewrites the file: the advice fits the file (a heads checkpoint is checked by the
+CLI through ``sgcli.grasp.checkpoint``, which this package may not import).
+"""
 
 from __future__ import annotations
 
@@ -39,6 +45,8 @@ def _entry(path: Path) -> CacheEntry | None:
             start = f["frames/start"] if "frames/start" in f else None
             frames = len(start) - 1 if start is not None else len(f["frames/key"]) if "frames/key" in f else 0
             rows = int(start[-1]) if start is not None and len(start) else 0
+            if start is None and "query" in f:  # an episodes file: one row per episode
+                rows = len(f["query"])
             return CacheEntry(
                 path=str(path),
                 schema=str(attrs.get("schema", "")),
@@ -63,6 +71,150 @@ def list_caches(cache_dir: Path) -> list[CacheEntry]:
     paths = sorted(p for p in cache_dir.rglob("*") if p.suffix == ".h5" or p.name.endswith(".h5.partial"))
     entries = [_entry(p) for p in paths]
     return [e for e in entries if e is not None]
+
+
+@dataclass
+class CacheCheck:
+    """What :func:`verify_cache` found in one file."""
+
+    kind: str  # "candidates", "candidate embeddings", ...
+    problems: list[str]
+    advice: str  # what to do when there are problems: the stage that rewrites this file
+    summary: str  # what the file holds, for the "ok" line
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+#: schema prefix -> (kind, the advice when the file has problems)
+KINDS = {
+    "sgcli.candidates/": ("candidates", "delete it and rerun `sgcli propose` (it writes the file again)"),
+    "sgcli.embeddings/": ("candidate embeddings", "delete it and rerun `sgcli score` (it embeds the candidates again)"),
+    "sgcli.supports/": ("support embeddings", "delete it and rerun `sgcli score` (it embeds the instances again)"),
+    "sgcli.episodes/": ("episodes", "delete it and rerun `sgcli score` with this split, shots and seed"),
+    "sgcli.index/": ("instance index", "delete it: the next command that reads the labels (e.g. `sgcli data info`) rebuilds it"),
+}
+RESULTS_ADVICE = "rerun `sgcli evaluate` (it writes the results again)"
+
+
+def verify_cache(path: Path) -> CacheCheck:
+    """Check a cache file of any kind (an HDF5 cache by its schema, or a results JSON).
+
+    Raises:
+        SgcliError: not a file sgcli writes (the message says what it takes).
+    """
+    path = Path(path)
+    if path.suffix == ".json":
+        return _verify_results(path)
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise SgcliError(
+            f"{path}: not a readable HDF5 file ({exc}); `sgcli cache verify` takes a cache .h5 file or a results .json"
+        ) from None
+    with f:
+        schema = str(f.attrs.get("schema", ""))
+    found = next((kinds for prefix, kinds in KINDS.items() if schema.startswith(prefix)), None)
+    if found is None:
+        raise SgcliError(f"{path}: schema {schema!r} is not one of sgcli's caches ({', '.join(k for k, _ in KINDS.values())})")
+    kind, advice = found
+    if kind == "candidates":
+        problems = verify_candidates(path)
+    elif kind == "episodes":
+        problems = _verify_episodes(path)
+    else:
+        problems = _verify_ragged(path, finite=("embedding",) if "embeddings" in kind else ())
+    return CacheCheck(kind, problems, advice, _summary(path))
+
+
+def _summary(path: Path) -> str:
+    entry = _entry(path)
+    if entry is None:
+        return ""
+    state = "complete" if entry.complete else "not complete"
+    if entry.schema.startswith("sgcli.episodes/"):
+        return f"{entry.rows} episodes, {state}"
+    return f"{entry.frames} frames, {entry.rows} rows, {state}"
+
+
+def _verify_ragged(path: Path, finite: tuple[str, ...] = ()) -> list[str]:
+    """A ragged table (``sgcli.store.ragged``): the offsets, a length per frame or per row for
+    every dataset, and finite values in the ``finite`` datasets."""
+    problems: list[str] = []
+    with h5py.File(path, "r") as f:
+        if not f.attrs.get("complete", True):
+            problems.append("not complete: the run that writes it has not finished")
+        if "frames/start" not in f or "frames/key" not in f:
+            return problems + ["no frames/start and frames/key offset table"]
+        start = f["frames/start"][:]
+        n_frames = len(f["frames/key"])
+        if len(start) != n_frames + 1:
+            return problems + [f"frames/start has {len(start)} offsets for {n_frames} frames (expected {n_frames + 1})"]
+        n_rows = int(start[-1]) if len(start) else 0
+        if len(start) and (start[0] != 0 or np.any(np.diff(start) < 0)):
+            problems.append("frames/start is not a non-decreasing offset table from 0")
+        names: list[str] = []
+        f.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
+        for name in names:
+            if name == "frames/start":
+                continue
+            expected, what = (n_frames, "frames") if name.startswith("frames/") else (n_rows, "rows")
+            if len(f[name]) != expected:
+                problems.append(f"{name} has {len(f[name])} entries for {expected} {what}")
+        for name in finite:
+            if name in f and len(f[name]) and not np.isfinite(f[name][:].astype(np.float32)).all():
+                problems.append(f"{name} holds NaN or infinite values")
+    return problems
+
+
+def _verify_episodes(path: Path) -> list[str]:
+    """One row per episode in every dataset, consistent multi-instance offsets, and chosen rows
+    among the top rows."""
+    problems: list[str] = []
+    with h5py.File(path, "r") as f:
+        if "query" not in f:
+            return ["no query dataset"]
+        n = len(f["query"])
+        for name in ("class_id", "support_keys", "n_candidates", "chosen_row", "similarity", "top_rows", "top_similarity"):
+            if name not in f:
+                problems.append(f"no {name} dataset")
+            elif len(f[name]) != n:
+                problems.append(f"{name} has {len(f[name])} rows for {n} episodes")
+        if "above/start" in f and "above/rows" in f:
+            start = f["above/start"][:]
+            if len(start) != n + 1 or (len(start) and (start[0] != 0 or np.any(np.diff(start) < 0))):
+                problems.append("above/start is not an offset table of n + 1 entries from 0")
+            elif int(start[-1]) != len(f["above/rows"]):
+                problems.append(f"above/rows has {len(f['above/rows'])} rows, above/start says {int(start[-1])}")
+        else:
+            problems.append("no above/start and above/rows datasets")
+        if problems:
+            return problems
+        chosen, top = f["chosen_row"][:], f["top_rows"][:]
+        bad = [i for i in range(n) if chosen[i] >= 0 and top.shape[1] and chosen[i] != top[i, 0]]
+        if bad:
+            problems.append(f"{len(bad)} episode(s) whose chosen row is not their best row (first: {bad[0]})")
+    return problems
+
+
+def _verify_results(path: Path) -> CacheCheck:
+    problems: list[str] = []
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return CacheCheck("results", [f"not readable JSON ({exc})"], RESULTS_ADVICE, "")
+    if not isinstance(data, dict) or not isinstance(data.get("runs"), list) or "config" not in data:
+        raise SgcliError(f"{path}: not a results file of `sgcli evaluate` (no config and runs)")
+    for i, run in enumerate(data["runs"]):
+        rows_file = run.get("episodes_file")
+        if rows_file and not Path(rows_file).is_file():
+            problems.append(f"run {i}: its per-episode file {rows_file} is missing")
+        elif rows_file:
+            lines = Path(rows_file).read_text().splitlines()
+            if len(lines) != run.get("episodes"):
+                problems.append(f"run {i}: {len(lines)} per-episode rows for {run.get('episodes')} episodes")
+    return CacheCheck("results", problems, RESULTS_ADVICE, f"{len(data['runs'])} runs")
 
 
 def verify_candidates(path: Path) -> list[str]:
