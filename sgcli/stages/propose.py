@@ -86,6 +86,7 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
     new = candidates = raw = 0
     try:
         done = set(writer.done_keys())
+        todo = sum(ref.key not in done for ref in refs)  # progress counts this run's work only
         for i, ref in enumerate(refs):
             if ref.key not in done:
                 frame = first if i == 0 else dataset.load(ref.key)
@@ -96,8 +97,8 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
                 new += 1
                 candidates += len(kept)
                 raw += len(proposals)
-            if progress is not None:
-                progress(i + 1, len(refs))
+                if progress is not None:
+                    progress(new, todo)
     except BaseException:
         writer.close()  # the partial file stays: the next run resumes from it
         raise

@@ -117,7 +117,9 @@ def embed_split(
     frames = crops = 0
     try:
         candidate_done, support_done = writer.done()
-        for i, key in enumerate(keys):
+        # progress counts this run's work only (no bar for frames embedded before)
+        todo = sum(k not in candidate_done or k not in support_done for k in keys)
+        for key in keys:
             need_candidates, need_supports = key not in candidate_done, key not in support_done
             if need_candidates or need_supports:
                 frame = dataset.load(key)
@@ -137,8 +139,8 @@ def embed_split(
                     writer.append_supports(key, instance_ids, features[n_candidates:])
                 frames += 1
                 crops += len(masks)
-            if progress is not None:
-                progress(i + 1, len(keys))
+                if progress is not None:
+                    progress(frames, todo)
     except BaseException:
         writer.close()
         raise

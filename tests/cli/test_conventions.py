@@ -59,3 +59,78 @@ def test_old_option_names_still_work(synth_root, tmp_path):
     assert (out / "results-seen-s0.json").is_file()  # --output is --out
     result = invoke(["--quiet", "score", "graspnet", *common, "--split", "seen", "--limit-frames", 3])
     assert result.exit_code == 2  # an unknown option is still an error
+
+
+def fixed_choices():
+    """(command, option, names) of every option with a fixed set of values, from their owners."""
+    from sgcli.datasets.graspnet import CAMERAS
+    from sgcli.datasets.ocid import GRASP_ASSIGNMENTS
+    from sgcli.datasets.registry import DATASETS
+    from sgcli.fewshot.registry import EMBEDDERS
+    from sgcli.geometry.matching import IOU_MODES
+    from sgcli.grasp.heads import PRESETS
+    from sgcli.grasp.train import HEATMAP_SOURCES, KEEP, LOSS_REGIONS
+    from sgcli.segment.candidate_filter import PLANE_FILLS
+    from sgcli.segment.registry import SAM_MODELS, SEGMENTATORS
+    from sgcli.stages.evaluate import MIOU_CLASSES, SKIPPED_PAIRS
+    from sgcli.structures.episodes import SUPPORT_MODES
+
+    dataset_commands = (["propose"], ["score"], ["train-heads"], ["evaluate"], ["show"], ["data", "info"], ["data", "episodes"])
+    rows = []
+    for command in dataset_commands:
+        rows += [(command, "dataset", DATASETS), (command, "--camera", CAMERAS), (command, "--grasp-assignment", GRASP_ASSIGNMENTS)]
+    for command in (["propose"], ["score"], ["train-heads"], ["evaluate"], ["show"], ["grasp"]):
+        rows.append((command, "--segmentator", SEGMENTATORS))
+    for command in (["score"], ["train-heads"], ["evaluate"], ["show"], ["grasp"]):
+        rows.append((command, "--embedder", EMBEDDERS))
+    for command in (["score"], ["evaluate"], ["show"], ["data", "episodes"]):
+        rows.append((command, "--support-mode", SUPPORT_MODES))
+    for command in (["propose"], ["grasp"], ["support", "add"]):
+        rows.append((command, "--sam-model", SAM_MODELS))
+    rows += [
+        (["propose"], "--plane-fill", PLANE_FILLS),
+        (["train-heads"], "--preset", PRESETS),
+        (["train-heads"], "--heatmap", HEATMAP_SOURCES),
+        (["train-heads"], "--keep", KEEP),
+        (["train-heads"], "--loss-region", LOSS_REGIONS),
+        (["evaluate"], "--iou-mode", IOU_MODES),
+        (["evaluate"], "--miou-classes", MIOU_CLASSES),
+        (["evaluate"], "--skipped-pairs", SKIPPED_PAIRS),
+    ]
+    return rows
+
+
+def test_help_lists_the_choices_their_owners_define():
+    for command, option, names in fixed_choices():
+        text = invoke([*command, "--help"], env={"COLUMNS": "250"}).output
+        row = next((line for line in text.splitlines() if f" {option} " in line or f" {option}," in line), "")
+        assert f"<{'|'.join(names)}>" in row, (command, option, row)
+
+
+def test_completion_offers_the_choices_and_can_be_installed():
+    for command, option, names in fixed_choices():
+        if option == "dataset":
+            words, offered = ["sgcli", *command, ""], list(names)
+        else:
+            words, offered = ["sgcli", *command, "graspnet", option, ""], list(names)
+            if command in (["grasp"], ["support", "add"]):
+                words.remove("graspnet")
+        env = {"_SGCLI_COMPLETE": "complete_bash", "COMP_WORDS": " ".join(words), "COMP_CWORD": str(len(words) - 1)}
+        state.quiet = state.debug = False
+        result = runner.invoke(app, [], prog_name="sgcli", env=env)
+        assert result.output.split() == offered, (command, option, result.output)
+    assert "--install-completion" in invoke(["--help"], env={"COLUMNS": "200"}).output
+
+
+def test_a_value_outside_the_choices_is_a_usage_error(synth_root, tmp_path):
+    for args in (["--iou-mode", "polygon"], ["--miou-classes", "some"], ["--skipped-pairs", "keep"], ["--embedder", "clip"]):
+        result = invoke(["evaluate", "graspnet", "--root", synth_root, "--cache", tmp_path, "--split", "seen", *args])
+        assert result.exit_code == 2 and f"'{args[1]}' is not one of" in " ".join(result.output.replace("│", " ").split()), args
+    assert not (tmp_path / "graspnet-kinect").exists()
+
+
+def test_sam_model_names_match_sams_own_table():
+    from sgcli.segment.registry import SAM_MODELS
+    from sgcli.segment.sam import MODELS
+
+    assert SAM_MODELS == tuple(MODELS)
