@@ -73,14 +73,14 @@ def _clock(seconds: float) -> str:
 
 
 class _Pass:
-    """Rate and ETA of one pass over ``total`` items, counted from its first report (a resumed
-    run starts part-way: the items done before do not count towards the rate)."""
+    """Rate and ETA of one pass over ``total`` items, from its start (a resumed run starts
+    part-way: the items done before do not count towards the rate)."""
 
-    def __init__(self, done: int, total: int, now: float) -> None:
-        self.total, self.first_done, self.first_time = total, done, now
+    def __init__(self, first_done: int, total: int, start: float) -> None:
+        self.total, self.first_done, self.start = total, first_done, start
 
     def rate(self, done: int, now: float) -> float | None:
-        elapsed = now - self.first_time
+        elapsed = now - self.start
         return (done - self.first_done) / elapsed if elapsed > 0 and done > self.first_done else None
 
     def line(self, description: str, done: int, now: float) -> str:
@@ -88,33 +88,33 @@ class _Pass:
         speed = "-- it/s" if rate is None else f"{rate:.2f} it/s"
         eta = "--" if rate is None else _clock((self.total - done) / rate)
         percent = 100 * done / self.total
-        return f"{description}: {done}/{self.total} ({percent:.0f}%), {speed}, elapsed {_clock(now - self.first_time)}, ETA {eta}"
+        return f"{description}: {done}/{self.total} ({percent:.0f}%), {speed}, elapsed {_clock(now - self.start)}, ETA {eta}"
 
 
 class _Lines:
     """Plain progress lines on stderr for logs, CI and cluster jobs (no terminal to draw in):
-    one every ``seconds`` and whenever another ``percent`` of the pass is done, and one at its end."""
+    one every ``seconds`` and whenever another ``percent`` of the pass is done, and one at its end.
+
+    A pass starts when the command opens the progress (or where the previous pass ended: evaluate
+    makes one per fold and shot count), one item before its first report, so that a resumed
+    run's rate counts only its own work."""
 
     def __init__(self, description: str, seconds: float, percent: float, clock=time.monotonic) -> None:
         self.description, self.seconds, self.percent, self.clock = description, seconds, percent, clock
         self.current: _Pass | None = None
+        self.last_time = clock()
 
     def __call__(self, done: int, total: int, note: str | None = None) -> None:
         if total <= 0:
             return  # no work: no line
         now = self.clock()
         if self.current is None or total != self.current.total or done < self.last_done:
-            self.current = _Pass(done, total, now)  # a new pass (evaluate: the next fold or shot count)
-            self.last_line, self.last_step = now, self._step(done, total)
-            self.last_done = done
-            if done < total:
-                return  # the first report starts the clock; the lines say how it goes
-            due = True  # a pass of one report: its end
-        else:
-            due = done >= total > self.last_done or self._step(done, total) > self.last_step
-            due = due or now - self.last_line >= self.seconds
+            first = max(done - 1, 0)
+            self.current = _Pass(first, total, self.last_time)
+            self.last_line, self.last_step, self.last_done = self.last_time, self._step(first, total), first
         step = self._step(done, total)
-        self.last_done = done
+        due = done >= total > self.last_done or step > self.last_step or now - self.last_line >= self.seconds
+        self.last_done, self.last_time = done, now
         if not due:
             return
         self.last_line, self.last_step = now, step

@@ -129,7 +129,7 @@ class CandidateStore:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self.table = RaggedTable(table_files(self.path))
+        self.table = RaggedTable(table_files(self.path, "sgcli propose"))
         self.attrs = self.table.attrs
         self.config = json.loads(self.attrs.get("config", "{}"))
         self.keys = self.table.keys

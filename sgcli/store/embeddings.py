@@ -102,12 +102,12 @@ class EmbeddingStore:
     """Candidate and support embeddings read into memory for ranking."""
 
     def __init__(self, candidate_path: Path, support_path: Path) -> None:
-        with RaggedTable(table_files(candidate_path)) as table:
+        with RaggedTable(table_files(candidate_path, "sgcli score")) as table:
             self.candidate_attrs = table.attrs
             self.candidate_keys = table.keys
             self.candidate_start = table.start
             self.candidate_embedding = table.read("embedding").astype(np.float32)
-        with RaggedTable(table_files(support_path)) as table:
+        with RaggedTable(table_files(support_path, "sgcli score")) as table:
             self.support_attrs = table.attrs
             ids = table.read("instance_id")
             embedding = table.read("embedding").astype(np.float32)

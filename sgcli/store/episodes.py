@@ -32,7 +32,7 @@ from sgcli import __version__
 from sgcli.errors import SgcliError
 from sgcli.store.atomic import atomic_h5
 from sgcli.store.config_hash import canonical_json
-from sgcli.store.ragged import TEXT
+from sgcli.store.ragged import ELSEWHERE, TEXT
 from sgcli.structures.episodes import Episode, EpisodeResults
 from sgcli.structures.supports import SupportRef
 
@@ -68,7 +68,10 @@ def write_episodes(path: Path, results: EpisodeResults) -> Path:
 def read_episodes(path: Path) -> EpisodeResults:
     path = Path(path)
     if not path.is_file():
-        raise SgcliError(f"{path}: no episodes file; run `sgcli score` for this split, shots and seed first")
+        raise SgcliError(
+            f"{path}: no episodes file; `sgcli score` writes it: run it first for this split, shots and seed, "
+            f"or, {ELSEWHERE}"
+        )
     try:
         with h5py.File(path, "r") as f:
             if f.attrs.get("schema") != SCHEMA:

@@ -302,8 +302,15 @@ def shard_slice(n_items: int, shard: int, n_shards: int) -> slice:
     return slice(int(bounds[shard]), int(bounds[shard + 1]))
 
 
-def table_files(path: Path) -> list[Path]:
+#: the hint of a missing cache file: where it was looked for is the path the message names
+ELSEWHERE = "if your caches are elsewhere, pass --cache DIR or set SGCLI_CACHE"
+
+
+def table_files(path: Path, written_by: str = "the stage that writes it") -> list[Path]:
     """The file of a table: ``path`` itself, else its complete set of shards in order.
+
+    Args:
+        written_by: the command that writes the table, for the message when there is none.
 
     Raises:
         SgcliError: no file, a partial run, or a shard set with missing members.
@@ -315,7 +322,7 @@ def table_files(path: Path) -> list[Path]:
     if not shards:
         if partial_path(path).exists():
             raise SgcliError(f"{path}: the run that writes it has not finished; rerun it to resume")
-        raise SgcliError(f"{path}: not found; run the stage that writes it first")
+        raise SgcliError(f"{path}: not found (nor shards of it); `{written_by}` writes it: run it first with the same --root and --cache, or, {ELSEWHERE}")
     counts = {p.name.rsplit("-of-", 1)[1].split(".")[0] for p in shards}
     if len(counts) != 1:
         raise SgcliError(

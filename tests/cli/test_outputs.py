@@ -103,8 +103,8 @@ def test_progress_lines_in_a_log(run, tmp_path):
     frames = len(GraspNetDataset(root).frame_refs())
     pattern = re.compile(r"^propose classic: (\d+)/(\d+) \((\d+)%\), (?:[\d.]+|--) it/s, elapsed \d+:\d\d:\d\d, ETA (?:\d+:\d\d:\d\d|--)$")
     done = [int(pattern.match(line).group(1)) for line in lines]
-    # A line whenever another quarter is done; the first report (1 frame) starts the clock.
-    assert done == [d for d in range(2, frames + 1) if 4 * d // frames > 4 * (d - 1) // frames], lines
+    # A line whenever another quarter is done.
+    assert done == [d for d in range(1, frames + 1) if 4 * d // frames > 4 * (d - 1) // frames], lines
     assert done[-1] == frames
     assert "it/s" in lines[-1] and "ETA" in lines[-1]
     # No work (every frame cached): no line at all. Bad input: no line before the error.
