@@ -32,6 +32,7 @@ import stat
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -169,23 +170,17 @@ def cli(*args) -> None:
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory, one_thread):
-    """A working folder holding demo/graspnet and demo/cache: the stages of `make demo`, with
-    fewer scenes, frames, episodes and epochs."""
+    """A working folder holding demo/graspnet and demo/cache: what the examples read of what
+    `make demo` writes (its dataset's layout and its heads, at 10 epochs), with smaller frames
+    and fewer episodes; the other files of the demo are written by the examples that read them."""
     work = tmp_path_factory.mktemp("demo")
     demo = ["--root", work / "demo/graspnet", "--cache", work / "demo/cache"]
     cli("synth", work / "demo/graspnet", "--scenes", 8, "--frames", 4, "--classes", 8, "--size", "160x120", "--seed", 0)
     cli("propose", "graspnet", *demo)
-    cli("score", "graspnet", *demo, "--split", "train", "--shots", 1, "--episodes", 16)
-    for k in (1, 5):
-        for fold in range(4):
-            cli("score", "graspnet", *demo, "--split", "10i", "--fold", fold, "--shots", k, "--episodes", 6)
-        for split in ("similar", "novel"):
-            cli("score", "graspnet", *demo, "--split", split, "--shots", k, "--episodes", 6)
-    cli("train-heads", "graspnet", *demo, "--preset", "cpu", "--epochs", 2)
-    cli("evaluate", "graspnet", *demo, "--split", "10i", "--fold", "all", "--shots", "1,5")
-    heads = work / "demo/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt"
-    for split in ("similar", "novel"):
-        cli("evaluate", "graspnet", *demo, "--split", split, "--shots", "1,5", "--heads", heads)
+    cli("score", "graspnet", *demo, "--split", "train", "--shots", 1, "--episodes", 8)
+    for fold in range(4):
+        cli("score", "graspnet", *demo, "--split", "10i", "--fold", fold, "--shots", 1, "--episodes", 4)
+    cli("train-heads", "graspnet", *demo, "--preset", "cpu", "--epochs", 10)
     return work
 
 
@@ -227,11 +222,13 @@ def test_the_examples_of_a_page_run_after_make_demo(page, runnable, demo, sgcli_
             (work / block.file).write_text(block.text)
         if block.lang not in RUN or block.needs is not None:
             continue
+        started = time.perf_counter()
         if RUN[block.lang] == "bash":
             run_bash(block, work, sgcli_on_path)
         else:
             run_python(block, work)
         RAN.append(block.name)
+        print(f"\n{block.name}: {time.perf_counter() - started:.1f} s")
     print(f"\n{page.relative_to(REPO)}: {len(runnable)} example(s) run")
 
 
