@@ -96,7 +96,7 @@ def evaluate(
     else:
         title = f"{dataset} {split}: {segmentator} + {embedder} (%, seed {seed})"
         for table in terminal_tables([r.to_json() for r in runs], title):
-            console.print(table.to_rich())
+            console.print(table.to_rich(console.width))
     say.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)", markup=False, highlight=False)
     if report is not None:
         with progress_bar("report") as progress:

@@ -97,17 +97,19 @@ class Table:
             body.append("<tr>" + "".join(cells) + "</tr>")
         return f"<table><tr>{head}</tr>" + "".join(body) + "</table>"
 
-    def to_rich(self):
-        """A ``rich.table.Table`` that fits 80 columns: a column no row fills (``fold`` of an
-        unfolded split) is left out, and a header of two words takes two lines
-        (``A_semGR`` over ``rule``) rather than being cut; a cell folds only when even that is
-        too wide."""
+    def to_rich(self, width: int | None = None):
+        """A ``rich.table.Table`` that fits ``width`` columns (80: a terminal's default): a column
+        no row fills (``fold`` of an unfolded split) is left out, and when the table is wider
+        than ``width`` a header of two words takes two lines (``A_semGR`` over ``rule``) rather
+        than being cut; a cell folds only when even that is too wide."""
         from rich.table import Table as RichTable
 
         kept = [j for j in range(len(self.columns)) if any(row[j] for row in self.rows) or not self.rows]
+        natural = sum(max([len(self.columns[j])] + [len(r[j]) for r in self.rows]) + 3 for j in kept) + 1
+        two_lines = width is not None and natural > width
         table = RichTable(title=self.title)
         for j in kept:
-            header = self.columns[j].replace(" ", "\n", 1)
+            header = self.columns[j].replace(" ", "\n", 1) if two_lines else self.columns[j]
             table.add_column(header, justify="left" if j < self.left else "right", overflow="fold")
         for i, row in enumerate(self.rows):
             table.add_row(*(row[j] for j in kept), style="bold" if i in self.emphasis else None)

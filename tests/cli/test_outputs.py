@@ -193,3 +193,28 @@ def test_cache_verify_every_kind_with_advice_that_fits(run, tmp_path):
         assert result.exit_code == 2, (name, result.output)
         message = " ".join(result.output.split())
         assert needle in message and "problem(s)" in message, (name, message)
+
+
+def test_bars_in_a_terminal_only_for_work_and_after_the_checks(run, tmp_path, monkeypatch):
+    tmp, root, cache, common = run
+    monkeypatch.setattr(err_console, "_force_terminal", True)  # stderr as a terminal sees it
+    result = invoke("propose", "graspnet", "--root", root, "--cache", tmp_path)
+    assert result.exit_code == 0, result.output
+    assert "propose classic" in result.stderr and "it/s" in result.stderr and "ETA" in result.stderr
+    assert not re.search(r"propose classic: \d", result.stderr)  # a bar, not lines
+    again = invoke("propose", "graspnet", "--root", root, "--cache", tmp_path)  # every frame cached
+    assert again.exit_code == 0 and "propose classic" not in again.stderr
+    bad = invoke("score", "graspnet", "--root", root, "--cache", tmp_path, "--split", "nope")
+    assert bad.exit_code == 2 and "embed" not in bad.stderr  # no empty bar before the error
+
+
+def test_a_missing_cache_names_where_it_looked_and_what_writes_it(run, tmp_path):
+    tmp, root, cache, common = run
+    result = invoke("score", "graspnet", "--root", root, "--cache", tmp_path / "empty", "--split", "seen")
+    message = " ".join(result.output.split())
+    assert result.exit_code == 2
+    assert str(tmp_path / "empty" / "graspnet-kinect" / "candidates-classic.h5") in message
+    assert "`sgcli propose` writes it" in message and "--cache" in message and "SGCLI_CACHE" in message
+    result = invoke("show", "graspnet", "--root", root, "--cache", tmp_path / "empty", "--split", "seen")
+    message = " ".join(result.output.split())
+    assert result.exit_code == 2 and "episodes-seen-1shot-s0.h5" in message and "`sgcli score` writes it" in message
