@@ -49,7 +49,7 @@ app = typer.Typer(
     help="Few-shot semantic grasping: find an object shown in 1-5 pictures in an RGB-D scene and grasp it.",
     rich_markup_mode="rich",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
@@ -89,5 +89,6 @@ app.add_typer(slurm.app, name="slurm")
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point (and ``python -m sgcli``): one program name, so shell
+    completion's variable is ``_SGCLI_COMPLETE`` either way."""
+    app(prog_name="sgcli")
