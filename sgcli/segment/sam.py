@@ -11,7 +11,7 @@ prompt point. The pipeline is the official one:
 1. the image encoder runs once (``SamPredictor.set_image``, RGB, HWC uint8);
 2. a regular grid of ``points_per_side**2`` single foreground points is
    decoded ``points_per_batch`` at a time with ``multimask_output=True``
-   (3 masks per point);
+   (3 masks per point) by SAM's mask decoder;
 3. masks whose predicted IoU is not above ``pred_iou_thresh`` are dropped;
 4. the stability score is the IoU of the full-resolution logits thresholded
    at ``mask_threshold + offset`` and ``mask_threshold - offset``; masks below
@@ -23,6 +23,11 @@ prompt point. The pipeline is the official one:
 
 What is not the official code's is only where the work goes:
 
+- the decoder (:mod:`sgcli.segment.sam_decoder`) computes the image-side
+  work all prompts of a batch share once, and the mask branch (output
+  upscaling, hypernetwork product) only for prompts with an output whose
+  predicted IoU is above ``pred_iou_thresh``; its outputs are the official
+  decoder's bits;
 - the IoU filter runs on the decoder's (3B,) IoU predictions before anything
   is upsampled; the official code upsamples every mask to full resolution
   first. Upsampling is per mask, so the survivors' logits are bit-identical;
@@ -71,6 +76,7 @@ from torchvision.ops.boxes import batched_nms
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError
 from sgcli.segment.base import Segmentator
+from sgcli.segment.sam_decoder import DecodedPrompts, decode_prompts
 from sgcli.store.digest import checkpoint_digest, state_sha256
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.frame import Frame
@@ -223,24 +229,12 @@ class SamSegmentator(Segmentator):
     ) -> None:
         """Decode B prompts (``points``: (B, 2) float64 pixels) and keep what passes."""
         c = self.settings
-        device = self.model.device
-        # exactly SamPredictor.predict_torch, without its upsampling of every mask
-        transformed = self.predictor.transform.apply_coords(points, geometry.original_size)
-        in_points = torch.as_tensor(transformed, device=device)
-        in_labels = torch.ones(in_points.shape[0], dtype=torch.int, device=device)
-        sparse, dense = self.model.prompt_encoder(
-            points=(in_points[:, None, :], in_labels[:, None]), boxes=None, masks=None
-        )
-        low_res, iou_preds = self.model.mask_decoder(
-            image_embeddings=self.predictor.features,
-            image_pe=image_pe,
-            sparse_prompt_embeddings=sparse,
-            dense_prompt_embeddings=dense,
-            multimask_output=True,
-        )
-        low_res = low_res.flatten(0, 1)  # (3B, L, L) logits
-        iou_preds = iou_preds.flatten(0, 1)  # (3B,)
-        mask_points = torch.as_tensor(points.repeat(low_res.shape[0] // len(points), axis=0))
+        decoded = self._decode(points, geometry, image_pe)
+        outputs = decoded.iou_preds.shape[1]
+        rows = decoded.rows.cpu()
+        low_res = decoded.low_res.flatten(0, 1)  # (M*K, L, L) logits, prompt-major
+        iou_preds = decoded.iou_preds[decoded.rows].flatten()  # (M*K,)
+        mask_points = torch.as_tensor(points[rows.numpy()].repeat(outputs, axis=0))
 
         if c.pred_iou_thresh > 0.0:
             index = torch.nonzero(iou_preds > c.pred_iou_thresh).flatten()
@@ -253,6 +247,40 @@ class SamSegmentator(Segmentator):
             self._process_chunk(
                 low_res[part], iou_preds[part], mask_points[part.cpu()], geometry, kept
             )
+
+    def _decode(
+        self, points: np.ndarray, geometry: _Geometry, image_pe: torch.Tensor
+    ) -> DecodedPrompts:
+        """The decoder's multimask outputs for B prompts, masks only where an IoU passes.
+
+        The prompts are encoded exactly as ``SamPredictor.predict_torch`` does;
+        :func:`~sgcli.segment.sam_decoder.decode_prompts` returns the official
+        decoder's bits, computing the shared image-side work once and the
+        masks only of prompts with an output above ``pred_iou_thresh``.
+        """
+        thresh = self.settings.pred_iou_thresh
+        sparse, dense = self._prompt_embeddings(points, geometry)
+        return decode_prompts(
+            self.model.mask_decoder,
+            self.predictor.features,
+            image_pe,
+            sparse,
+            dense[:1],
+            multimask_output=True,
+            iou_thresh=thresh if thresh > 0.0 else None,
+        )
+
+    def _prompt_embeddings(
+        self, points: np.ndarray, geometry: _Geometry
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 2, C) sparse and (B, C, h, w) dense embeddings of B single foreground points."""
+        device = self.model.device
+        transformed = self.predictor.transform.apply_coords(points, geometry.original_size)
+        in_points = torch.as_tensor(transformed, device=device)
+        in_labels = torch.ones(in_points.shape[0], dtype=torch.int, device=device)
+        return self.model.prompt_encoder(
+            points=(in_points[:, None, :], in_labels[:, None]), boxes=None, masks=None
+        )
 
     def _process_chunk(
         self,
