@@ -1,37 +1,44 @@
-"""The ``sam`` backend against segment-anything's ``SamAutomaticMaskGenerator``: time and agreement.
+"""SAM automatic mask generation: official generator, sgcli before, sgcli after; time and identity.
 
-Both run on the same full-size vit_b (``sam_model_registry["vit_b"]``,
-randomly initialised from a seed: no weights are downloaded), on the same
-frame (the real GraspNet frame in ``../shared/realdata``, resized to
-``--size`` on its long side; a synthetic tabletop if it is missing), with
-the same settings. Random weights give image-wide noise that NMS collapses
-to a few masks, which would flatter the backend (it encodes only NMS's
-survivors), so the decoder is shaped as in the tests
-(``tests/segment/test_sam.py::shape_sam``): each point gives nested blobs
-around it, and the filters and NMS keep a realistic share.
+One run, one frame, one model instance, the same settings for all three:
 
-Both implementations call ``SamPredictor.set_image`` once per frame and
-``model.mask_decoder`` once per point batch with the same inputs, so those
-cost both the same: the encoder is timed once, the decoder in one recording
-run of the official generator, and then both are timed with the ViT trunk's
-output cached for this image (the neck and preprocessing still run) and the
-decoder's outputs replayed call by call: what remains is exactly the work
-that differs (upsampling, filters, NMS, RLE, outputs). That part is timed at
-the run's thread count and single-threaded (steadier on a busy host);
-post-encoder and end-to-end add the shared encoder and decoder times
-(``--end-to-end`` measures end-to-end directly instead). Peak memory is the
-rise of the process's peak RSS during each replayed run
-(``/proc/self/clear_refs``), where Linux allows it. On a CPU the vit_b mask
-decoder (a two-way transformer over 64x64 image tokens for every prompt)
-dominates post-encoder time; on a GPU it does not.
+- **official**: segment-anything's ``SamAutomaticMaskGenerator``;
+- **before**: sgcli's rewrite of the work after the decoder (issue 11) with
+  the official ``MaskDecoder.forward`` for every batch (``BeforeSegmentator``
+  below: ``SamSegmentator`` with its ``_decode`` put back to the official
+  decoder, which is what ``sgcli`` ran before issue 16);
+- **after**: ``SamSegmentator`` as it is (``sgcli.segment.sam_decoder``: the
+  shared image-side work once, the mask branch only for prompts with an
+  output above ``pred_iou_thresh``).
 
-    .venv/bin/python benchmarks/bench_sam.py --points-per-side 16 --size 640 --repeats 1
+Each is split into encoder / decoder / post-processing seconds (CPU seconds
+of the process, ``time.process_time``, on a CPU; wall seconds after
+``torch.cuda.synchronize`` on a GPU). The encoder (``SamPredictor.set_image``,
+the same code in all three) runs once in full and is charged to each; its ViT
+trunk's output is then cached for this image, so the three runs repeat only
+the neck (and its time is left out of their decoder and post-processing).
+"before" calls the official decoder with the same inputs as the official
+generator, call by call, so by default it replays the official run's decoder
+outputs and is charged the official decoder's time (``--rerun-before`` runs
+it again). Post-processing is the rest of each run (prompt encoding,
+upsampling, filters, NMS, RLE).
+
+The model is a full-size vit_b (``sam_model_registry["vit_b"]``), randomly
+initialised from a seed (no weights are downloaded). Random weights give
+image-wide noise that NMS collapses to a few masks, so the decoder is shaped
+as in the tests (``tests/segment/test_sam.py::shape_sam``): each point gives
+nested blobs around it, and the filters and NMS keep a realistic share. The
+decoder's cost does not depend on its weights' values; the share of prompts
+whose masks are computed ("prompts upscaled") does, and is printed.
+
+    .venv/bin/python benchmarks/bench_sam.py --points-per-side 16
+    .venv/bin/python benchmarks/bench_sam.py --sweep 16,32,64,128 --threads 1,2
+    .venv/bin/python benchmarks/bench_sam.py --device cuda --encoder-autocast bf16
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -51,17 +58,49 @@ from segment_anything import (  # noqa: E402
     sam_model_registry,
 )
 
+from sgcli.segment import sam as sam_module  # noqa: E402
 from sgcli.segment.sam import SamConfig, SamSegmentator  # noqa: E402
+from sgcli.segment.sam_decoder import DecodedPrompts  # noqa: E402
 from sgcli.structures import rle as rle_utils  # noqa: E402
 from sgcli.structures.frame import Frame  # noqa: E402
 from tests.segment.test_sam import shape_sam  # noqa: E402
+
+PHASES = ("encoder", "decoder", "post")
+
+
+class Clock:
+    """CPU seconds of the process (CPU) or wall seconds after a synchronize (CUDA)."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.cuda = device.type == "cuda"
+
+    def __call__(self) -> float:
+        if self.cuda:
+            torch.cuda.synchronize()
+            return time.perf_counter()
+        return time.process_time()
+
+
+class Timed(torch.nn.Module):
+    """A module whose calls add their seconds to ``seconds``."""
+
+    def __init__(self, module: torch.nn.Module, clock: Clock) -> None:
+        super().__init__()
+        self.module, self.clock, self.seconds = module, clock, 0.0
+
+    def forward(self, *args, **kwargs):
+        start = self.clock()
+        try:
+            return self.module(*args, **kwargs)
+        finally:
+            self.seconds += self.clock() - start
 
 
 class TrunkCache(torch.nn.Module):
     """SAM's image encoder with its ViT trunk's output remembered for the last input.
 
-    The neck (the last two convolutions, which ``shape_sam`` changes) runs on
-    every call, so the cached output is always that of the current weights.
+    The neck (the last convolutions, which ``shape_sam`` changes) runs on
+    every call, so the output is always that of the current weights.
     """
 
     def __init__(self, encoder: torch.nn.Module) -> None:
@@ -70,37 +109,31 @@ class TrunkCache(torch.nn.Module):
         self.img_size = encoder.img_size
         self.patch_embed = encoder.patch_embed
         self.neck = encoder.neck
-        self.enabled = True
         self._input: torch.Tensor | None = None
         self._trunk: torch.Tensor | None = None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not (self.enabled and self._input is not None and torch.equal(x, self._input)):
+        if self._input is None or x.shape != self._input.shape or not torch.equal(x, self._input):
             trunk = self.encoder.patch_embed(x)
             if self.encoder.pos_embed is not None:
                 trunk = trunk + self.encoder.pos_embed
             for block in self.encoder.blocks:
                 trunk = block(trunk)
-            self._input, self._trunk = x.clone(), trunk
+            self._input, self._trunk = x.clone(), trunk.float()  # float32 after an autocast
         return self.encoder.neck(self._trunk.permute(0, 3, 1, 2))
 
 
-class DecoderCache(torch.nn.Module):
-    """SAM's mask decoder, timed; after :meth:`record`, replaying its outputs call by call.
+class OfficialDecoder(torch.nn.Module):
+    """``MaskDecoder.forward``, timed; after :meth:`record`, it replays the outputs call by call.
 
-    Both implementations call ``model.mask_decoder`` once per point batch, with
-    the same inputs in the same order; replaying takes the decoder's cost (the
-    same for both) out of their timings. Each replayed call checks that its
-    prompt embeddings are the recorded ones.
+    Each replayed call checks that its prompt embeddings are the recorded ones.
     """
 
-    def __init__(self, decoder: torch.nn.Module) -> None:
+    def __init__(self, decoder: torch.nn.Module, clock: Clock) -> None:
         super().__init__()
-        self.decoder = decoder
-        self.seconds = 0.0
-        self.replaying = False
+        self.decoder, self.clock = decoder, clock
+        self.seconds, self.replaying, self.position = 0.0, False, 0
         self.calls: list[tuple[torch.Tensor, tuple]] = []
-        self.position = 0
 
     def record(self) -> None:
         self.replaying, self.calls, self.seconds = False, [], 0.0
@@ -116,24 +149,41 @@ class DecoderCache(torch.nn.Module):
                 raise RuntimeError("the decoder is called with other prompts than recorded")
             self.position += 1
             return outputs
-        start = time.perf_counter()
+        start = self.clock()
         outputs = self.decoder(**kwargs)
-        self.seconds += time.perf_counter() - start
+        self.seconds += self.clock() - start
         self.calls.append((sparse.clone(), outputs))
         return outputs
 
 
+class BeforeSegmentator(SamSegmentator):
+    """sgcli before issue 16: the official decoder on every prompt of every batch."""
+
+    def _decode(self, points, geometry, image_pe) -> DecodedPrompts:
+        sparse, dense = self._prompt_embeddings(points, geometry)
+        low_res, iou_preds = self.model.mask_decoder(
+            image_embeddings=self.predictor.features,
+            image_pe=image_pe,
+            sparse_prompt_embeddings=sparse,
+            dense_prompt_embeddings=dense,
+            multimask_output=True,
+        )
+        return DecodedPrompts(iou_preds, torch.arange(len(iou_preds), device=iou_preds.device), low_res)
+
+
 def load_frame(long_side: int) -> tuple[np.ndarray, str]:
-    """(H, W, 3) uint8 RGB, long side ``long_side``: the real frame, or a synthetic one."""
+    """(H, W, 3) uint8 RGB: the real frame (long side ``long_side``, 0 = as it is) or a synthetic one."""
     bgr = cv2.imread(str(FRAME), cv2.IMREAD_COLOR)
     if bgr is not None:
         h, w = bgr.shape[:2]
-        scale = long_side / max(h, w)
-        size = (round(w * scale), round(h * scale))
-        rgb = cv2.cvtColor(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
-        return rgb, f"{FRAME.relative_to(SHARED.parent)} resized to {size[0]}x{size[1]}"
+        if long_side and long_side != max(h, w):
+            scale = long_side / max(h, w)
+            bgr = cv2.resize(bgr, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return rgb, f"{FRAME.relative_to(SHARED.parent)} at {rgb.shape[1]}x{rgb.shape[0]}"
     rng = np.random.default_rng(0)
-    h, w = long_side * 3 // 4, long_side
+    long_side = long_side or 1280
+    h, w = long_side * 9 // 16, long_side
     rgb = np.empty((h, w, 3), np.uint8)
     rgb[:] = (150, 120, 90)  # table
     yy, xx = np.mgrid[:h, :w]
@@ -156,157 +206,231 @@ def reset_peak_rss() -> bool:
         return False
 
 
-def peak_rss_mb() -> float:
+def _status_mb(field: str) -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
+        if line.startswith(field):
             return int(line.split()[1]) / 1024
     return float("nan")
 
 
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def timed(fn, can_reset: bool):
-    """(result, seconds, peak RSS rise in MB or NaN)."""
-    before = rss_mb()
-    if can_reset:
-        reset_peak_rss()
-    start = time.perf_counter()
-    result = fn()
-    seconds = time.perf_counter() - start
-    rise = peak_rss_mb() - before if can_reset else float("nan")
-    return result, seconds, rise
-
-
-def agreement(proposals, anns: list[dict]) -> tuple[int, int, float, float]:
-    """(masks equal at the same rank, total, max |dIoU|, max |dstability|)."""
+def agreement(proposals, anns: list[dict]) -> tuple[int, int, float]:
+    """(masks equal at the same rank, total, max |d predicted IoU|)."""
     total = max(len(anns), len(proposals))
     n = min(len(anns), len(proposals))
     if n == 0:
-        return 0, total, 0.0, 0.0
+        return 0, total, 0.0
     ours = rle_utils.decode(proposals.rles[:n])
     equal = sum(bool(np.array_equal(ours[i], anns[i]["segmentation"])) for i in range(n))
     d_iou = np.abs(proposals.scores[:n] - [a["predicted_iou"] for a in anns[:n]]).max()
-    d_stab = np.nanmax(np.abs(proposals.stability[:n] - [a["stability_score"] for a in anns[:n]]))
-    return equal, total, float(d_iou), float(d_stab)
+    return equal, total, float(d_iou)
+
+
+class Bench:
+    """The model, the frame and the three implementations, with their timers."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.device = torch.device(args.device)
+        self.clock = Clock(self.device)
+        self.rgb, self.source = load_frame(args.size)
+        self.frame = Frame("bench", self.rgb, None, np.zeros(self.rgb.shape[:2], np.int32), {}, None)
+        torch.manual_seed(args.seed)
+        sam = sam_model_registry["vit_b"](checkpoint=None).to(self.device).eval()
+        self.trunk = TrunkCache(sam.image_encoder)
+        self.encoder = Timed(self.trunk, self.clock)
+        self.encoder.img_size = self.trunk.img_size
+        self.encoder.neck = self.trunk.neck  # what shape_sam sets
+        sam.image_encoder = self.encoder
+        self.sam = sam
+        self.settings = dict(
+            points_per_side=args.points_per_side,
+            points_per_batch=args.points_per_batch,
+            pred_iou_thresh=args.pred_iou_thresh,
+            stability_score_thresh=args.stability_score_thresh,
+            box_nms_thresh=args.box_nms_thresh,
+        )
+        start = self.clock()
+        with self._autocast():
+            SamPredictor(sam).set_image(self.rgb)  # the encoder in full, once
+        self.encoder_s = self.clock() - start
+        shape_sam(sam, calibration_image=self.rgb)
+        self.raw_decoder = sam.mask_decoder
+        self.official_decoder = OfficialDecoder(self.raw_decoder, self.clock)
+        self.upscaled = 0
+        self.prompts = 0
+        self._count_upscaled()
+
+    def _autocast(self):
+        dtype = sam_module.ENCODER_AUTOCAST[self.args.encoder_autocast]
+        if dtype is None:
+            return torch.autocast(self.device.type, enabled=False)
+        return torch.autocast(self.device.type, dtype=dtype)
+
+    def _count_upscaled(self) -> None:
+        def hook(module, args):
+            self.upscaled += int(args[0].shape[0])
+
+        self.raw_decoder.output_upscaling.register_forward_pre_hook(hook)
+
+    def config(self, **overrides) -> SamConfig:
+        settings = {**self.settings, **overrides}
+        return SamConfig(
+            None, device=self.args.device, encoder_autocast=self.args.encoder_autocast, **settings
+        )
+
+    def run(self, name: str, **overrides) -> tuple[object, dict[str, float], float]:
+        """(output, seconds per phase, peak RSS rise in MB) of one implementation."""
+        sam, settings = self.sam, {**self.settings, **overrides}
+        decoder_timer = None
+        if name == "official":
+            sam.mask_decoder = self.official_decoder
+            self.official_decoder.record()
+            generator = SamAutomaticMaskGenerator(sam, output_mode="binary_mask", **settings)
+            call = lambda: generator.generate(self.rgb)  # noqa: E731
+        elif name == "before":
+            sam.mask_decoder = self.official_decoder
+            if self.args.rerun_before:
+                self.official_decoder.record()
+            else:
+                self.official_decoder.replay()
+            segmentator = BeforeSegmentator(self.config(**overrides), model=sam)
+            call = lambda: segmentator.propose(self.frame)  # noqa: E731
+        else:
+            sam.mask_decoder = self.raw_decoder
+            segmentator = SamSegmentator(self.config(**overrides), model=sam)
+            decoder_timer = _TimedFunction(sam_module, "decode_prompts", self.clock)
+            call = lambda: segmentator.propose(self.frame)  # noqa: E731
+        official_decoder_s = self.official_decoder.seconds
+        self.encoder.seconds = 0.0
+        self.upscaled = 0
+        before = _status_mb("VmRSS:")
+        can_reset = reset_peak_rss()
+        start = self.clock()
+        try:
+            output = call()
+        finally:
+            if decoder_timer is not None:
+                decoder_timer.restore()
+        measured = self.clock() - start
+        rise = _status_mb("VmHWM:") - before if can_reset else float("nan")
+        if decoder_timer is not None:
+            decoder_s = inside = decoder_timer.seconds
+        elif name == "before" and not self.args.rerun_before:
+            decoder_s, inside = official_decoder_s, 0.0  # the official run's calls, replayed
+        else:
+            decoder_s = inside = self.official_decoder.seconds
+        post = measured - self.encoder.seconds - inside
+        phases = {"encoder": self.encoder_s, "decoder": decoder_s, "post": post}
+        self.sam.mask_decoder = self.raw_decoder
+        return output, phases, rise
+
+
+class _TimedFunction:
+    """Replaces ``module.name`` by a timed wrapper until :meth:`restore`."""
+
+    def __init__(self, module, name: str, clock: Clock) -> None:
+        self.module, self.name, self.clock = module, name, clock
+        self.original = getattr(module, name)
+        self.seconds = 0.0
+
+        def timed(*args, **kwargs):
+            start = clock()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.seconds += clock() - start
+
+        setattr(module, name, timed)
+
+    def restore(self) -> None:
+        setattr(self.module, self.name, self.original)
+
+
+def compare(bench: Bench) -> None:
+    results, phases, memory, upscaled = {}, {}, {}, {}
+    for name in ("official", "before", "after"):
+        results[name], phases[name], memory[name] = bench.run(name)
+        upscaled[name] = bench.upscaled
+        print(f"  ran {name}: {sum(phases[name].values()):.1f} s", flush=True)
+    unit = "wall s" if bench.clock.cuda else "CPU s"
+    prompts = bench.args.points_per_side**2
+    print(f"{'':10s} {'encoder':>9s} {'decoder':>9s} {'post':>9s} {'total':>9s} "
+          f"{'beyond enc.':>11s} {'vs official':>11s} {'peak RSS rise':>13s}  ({unit})")
+    official_total = sum(phases["official"].values())
+    for name in phases:
+        p = phases[name]
+        total = sum(p.values())
+        beyond = (p["decoder"] + p["post"]) / p["encoder"]
+        print(
+            f"{name:10s} {p['encoder']:9.2f} {p['decoder']:9.2f} {p['post']:9.2f} {total:9.2f} "
+            f"{beyond:10.0%} {official_total / total:10.2f}x {memory[name]:10.0f} MB"
+        )
+    official = phases["official"]
+    for name in ("before", "after"):
+        p = phases[name]
+        print(
+            f"{name} vs official: decoder {official['decoder'] / p['decoder']:.2f}x, "
+            f"post {official['post'] / p['post']:.2f}x, "
+            f"beyond the encoder {(official['decoder'] + official['post']) / (p['decoder'] + p['post']):.2f}x, "
+            f"end to end {official_total / sum(p.values()):.2f}x"
+        )
+    cap = official_total / official["encoder"]
+    print(f"the encoder alone caps end to end at {cap:.2f}x")
+    print(f"prompts upscaled (mask branch run): official {upscaled['official']}/{prompts}, "
+          f"after {upscaled['after']}/{prompts}")
+    anns = results["official"]
+    for name in ("before", "after"):
+        equal, total, d_iou = agreement(results[name], anns)
+        print(f"masks {name} vs official: {equal}/{total} equal at the same rank "
+              f"(official {len(anns)}, {name} {len(results[name])}); max |d predicted IoU| {d_iou:.1e}")
+
+
+def sweep(bench: Bench) -> None:
+    """sgcli after, decoder + post-processing per prompt, against points_per_batch and threads."""
+    unit = "wall s" if bench.clock.cuda else "CPU s"
+    print(f"points_per_batch x threads: sgcli after, decoder + post per 100 prompts ({unit}, and wall s)")
+    for threads in bench.args.threads:
+        torch.set_num_threads(threads)
+        for batch in bench.args.sweep:
+            wall = time.perf_counter()
+            _, p, _ = bench.run("after", points_per_batch=batch)
+            wall = time.perf_counter() - wall
+            per = 100 / bench.args.points_per_side**2
+            print(f"  batch {batch:4d}, {threads} thread(s): decoder {p['decoder'] * per:.2f}, "
+                  f"post {p['post'] * per:.2f}, wall {wall * per:.2f}", flush=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--points-per-side", type=int, default=16)
-    parser.add_argument("--size", type=int, default=640, help="long side of the frame, pixels")
-    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--size", type=int, default=0, help="long side of the frame (0: as it is)")
     parser.add_argument("--points-per-batch", type=int, default=64)
     parser.add_argument("--pred-iou-thresh", type=float, default=0.25)
     parser.add_argument("--stability-score-thresh", type=float, default=0.9)
     parser.add_argument("--box-nms-thresh", type=float, default=0.7)
-    parser.add_argument(
-        "--threads", type=int, default=None, help="torch threads (default: torch's)"
-    )
+    parser.add_argument("--threads", type=lambda s: [int(t) for t in s.split(",")], default=None,
+                        help="torch intra-op threads (a list with --sweep); default torch's")
+    parser.add_argument("--sweep", type=lambda s: [int(b) for b in s.split(",")], default=None,
+                        help="points_per_batch values to time sgcli after with (no comparison)")
+    parser.add_argument("--rerun-before", action="store_true",
+                        help="run the official decoder again for 'before' instead of replaying it")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--encoder-autocast", default="off", choices=list(sam_module.ENCODER_AUTOCAST))
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--end-to-end", action="store_true", help="also time with the encoder")
     args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    if args.threads and not args.sweep:
+        torch.set_num_threads(args.threads[0])
+    args.threads = args.threads or [torch.get_num_threads()]
 
-    rgb, source = load_frame(args.size)
-    frame = Frame("bench", rgb, None, np.zeros(rgb.shape[:2], np.int32), {}, None)
-    torch.manual_seed(args.seed)
-    sam = sam_model_registry["vit_b"](checkpoint=None).eval()
-    cache = TrunkCache(sam.image_encoder)
-    sam.image_encoder = cache
-    settings = dict(
-        points_per_side=args.points_per_side,
-        points_per_batch=args.points_per_batch,
-        pred_iou_thresh=args.pred_iou_thresh,
-        stability_score_thresh=args.stability_score_thresh,
-        box_nms_thresh=args.box_nms_thresh,
-    )
-    print(f"frame: {source}; vit_b (random, seed {args.seed}, shaped decoder); {settings}")
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU")
-
-    start = time.perf_counter()
-    SamPredictor(sam).set_image(rgb)  # the encoder, once; fills the trunk cache
-    encoder_s = time.perf_counter() - start
-    shape_sam(sam, calibration_image=rgb)
-    decoder = DecoderCache(sam.mask_decoder)
-    sam.mask_decoder = decoder
-    official = SamAutomaticMaskGenerator(sam, output_mode="binary_mask", **settings)
-    ours = SamSegmentator(SamConfig(None, **settings), model=sam)
-    calls = {"official": lambda: official.generate(rgb), "sgcli": lambda: ours.propose(frame)}
-    names = tuple(calls)
-    can_reset = reset_peak_rss()
-
-    decoder.record()  # one official run with the decoder, recording its outputs
-    _, recorded_s, _ = timed(calls["official"], False)
-    decoder_s = decoder.seconds
-    # after the decoder, at the run's thread count and single-threaded (steadier on a busy host)
-    thread_counts = list(dict.fromkeys([torch.get_num_threads(), 1]))
-    runs = {(t, k): [] for t in thread_counts for k in names}
-    memory: dict[str, list] = {k: [] for k in names}
-    results = {}
-    threads = torch.get_num_threads()
-    for count in thread_counts:
-        torch.set_num_threads(count)
-        for _ in range(args.repeats):
-            for name in names:
-                decoder.replay()
-                results[name], seconds, rise = timed(calls[name], can_reset)
-                runs[count, name].append(seconds)
-                memory[name].append(rise)
-    torch.set_num_threads(threads)
-    measured: dict[str, list] = {k: [] for k in names}
-    if args.end_to_end:
-        cache.enabled = False
-        decoder.record()
-        for _ in range(args.repeats):
-            for name in names:
-                decoder.calls = []
-                measured[name].append(timed(calls[name], False)[1])
-        cache.enabled = True
-    anns, proposals = results["official"], results["sgcli"]
-
-    rest = {k: statistics.median(runs[threads, k]) for k in names}
-    post = {k: decoder_s + v for k, v in rest.items()}
-    full = {k: encoder_s + v for k, v in post.items()}
-    equal, total, d_iou, d_stab = agreement(proposals, anns)
-
-    def line(label: str, values: dict) -> str:
-        ratio = values["official"] / values["sgcli"]
-        return (
-            f"{label}: official {values['official']:.2f} s, sgcli {values['sgcli']:.2f} s, "
-            f"ratio {ratio:.2f}x"
-        )
-
-    print(f"image encoder (SamPredictor.set_image, the same in both): {encoder_s:.2f} s")
-    print(
-        f"mask decoder (the same calls in both): {decoder_s:.2f} s "
-        f"(official run recording it: {recorded_s:.2f} s)"
-    )
-    print(f"masks: official {len(anns)}, sgcli {len(proposals)}")
-    for count in thread_counts:
-        label = f"after the decoder (upsampling, filters, NMS, RLE), {count} thread(s)"
-        values = {k: statistics.median(runs[count, k]) for k in names}
-        print(line(f"{label}, median of {args.repeats}", values))
-    print(line(f"post-encoder = decoder + after the decoder ({threads} threads)", post))
-    print(line(f"end-to-end = encoder + decoder + after the decoder ({threads} threads)", full))
-    if args.end_to_end:
-        print(line("end-to-end, measured", {k: statistics.median(v) for k, v in measured.items()}))
-    print(
-        f"agreement: {equal}/{total} masks equal at the same rank; "
-        f"max |d predicted IoU| {d_iou:.2e}, max |d stability| {d_stab:.2e}"
-    )
-    if can_reset:
-        print(
-            "peak RSS rise after the decoder (max over repeats): "
-            f"official {max(memory['official']):.0f} MB, sgcli {max(memory['sgcli']):.0f} MB"
-        )
+    bench = Bench(args)
+    where = torch.cuda.get_device_name(bench.device) if bench.clock.cuda else "CPU"
+    print(f"frame: {bench.source}; vit_b (random, seed {args.seed}, shaped decoder); {bench.settings}")
+    print(f"torch {torch.__version__}, {where}, {torch.get_num_threads()} thread(s), "
+          f"encoder autocast {args.encoder_autocast}")
+    if args.sweep:
+        sweep(bench)
     else:
-        print("peak memory: /proc/self/clear_refs not writable here; not measured")
+        compare(bench)
 
 
 if __name__ == "__main__":

@@ -90,6 +90,8 @@ CHECKPOINT_NAMES = {
     "vit_l": "sam_vit_l_0b3195.pth",
     "vit_b": "sam_vit_b_01ec64.pth",
 }
+#: encoder autocast settings -> the autocast dtype (None: float32, no autocast)
+ENCODER_AUTOCAST = {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 #: the tensor whose out channels give a state dict's model size
 WIDTH_KEY = "image_encoder.patch_embed.proj.weight"
 #: about how many float32 values one upsampling chunk may hold (64 MB)
@@ -116,8 +118,16 @@ class SamConfig:
     box_nms_thresh: float = 0.7  # box IoU above which NMS drops the lower-scored mask
     mask_threshold: float = 0.0  # logit threshold of a binary mask (SAM's Sam.mask_threshold)
     device: str = "cpu"  # torch device: cpu, cuda, cuda:N
+    #: the image encoder under torch.autocast: "off" (float32, the official bits),
+    #: "bf16" or "fp16" (faster on a GPU; masks differ from the official ones)
+    encoder_autocast: str = "off"
 
     def __post_init__(self) -> None:
+        if self.encoder_autocast not in ENCODER_AUTOCAST:
+            raise ConfigError(
+                f"unknown --sam-encoder-autocast {self.encoder_autocast!r}; "
+                f"choose {', '.join(ENCODER_AUTOCAST)}"
+            )
         if self.model not in MODELS:
             raise ConfigError(_unknown_model(self.model))
         if self.points_per_side < 1 or self.points_per_batch < 1:
@@ -176,6 +186,8 @@ class SamSegmentator(Segmentator):
             "crop_n_layers": 0,
             "min_mask_region_area": 0,
             "heatmap": "sigmoid of low-res logits, long side 256",
+            # only when on, so that float32 runs keep the keys they had
+            **({"encoder_autocast": c.encoder_autocast} if c.encoder_autocast != "off" else {}),
         }
 
     def _weights_info(self) -> dict:
@@ -205,12 +217,23 @@ class SamSegmentator(Segmentator):
         """
         image = _check_image(frame)
         height, width = image.shape[:2]
-        self.predictor.set_image(image, image_format="RGB")
+        self._set_image(image)
         try:
             kept = self._generate(image)
         finally:
             self.predictor.reset_image()
         return self._proposals(kept, height, width)
+
+    def _set_image(self, image: np.ndarray) -> None:
+        """``SamPredictor.set_image``: the image encoder, under autocast if asked."""
+        dtype = ENCODER_AUTOCAST[self.settings.encoder_autocast]
+        if dtype is None:
+            self.predictor.set_image(image, image_format="RGB")
+            return
+        with torch.autocast(self.model.device.type, dtype=dtype):
+            self.predictor.set_image(image, image_format="RGB")
+        # the decoder runs in float32, as the official one
+        self.predictor.features = self.predictor.features.float()
 
     def _generate(self, image: np.ndarray) -> _Kept:
         """Decode every point batch and filter; returns what passed, before NMS."""
