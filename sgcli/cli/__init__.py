@@ -7,29 +7,41 @@ traceback instead).
 
 from __future__ import annotations
 
+import ast
+import importlib
+from pathlib import Path
 from typing import Annotated
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from sgcli import __version__
-from sgcli.cli import (
-    cache,
-    data,
-    evaluate,
-    grasp,
-    propose,
-    score,
-    show,
-    support,
-    synth,
-    train_heads,
-)
 from sgcli.cli._console import err_console, state
 from sgcli.errors import SgcliError
 
+#: the commands in the order ``--help`` lists them: name -> (module in sgcli.cli, attribute),
+#: the attribute a command function or a ``typer.Typer`` of subcommands. A command's module
+#: is imported only when the command runs or shows its own help, so that ``sgcli --help``,
+#: ``synth``, ``data`` and ``cache`` start without torch (tests/cli/test_lazy_imports.py).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": ("synth", "synth"),
+    "propose": ("propose", "propose"),
+    "score": ("score", "score"),
+    "train-heads": ("train_heads", "train_heads_command"),
+    "evaluate": ("evaluate", "evaluate"),
+    "show": ("show", "show"),
+    "grasp": ("grasp", "grasp"),
+    "data": ("data", "app"),
+    "support": ("support", "app"),
+    "cache": ("cache", "app"),
+}
+
 
 class _Group(TyperGroup):
+    """The top-level group: loads a command's module on first use; one-line errors."""
+
+    _listing = False  # formatting the command list: help texts only, nothing imported
+
     def invoke(self, ctx):  # noqa: D401 - click hook
         try:
             return super().invoke(ctx)
@@ -40,6 +52,53 @@ class _Group(TyperGroup):
                 f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True
             )
             raise typer.Exit(exc.exit_code) from None
+
+    def list_commands(self, ctx) -> list[str]:
+        return [*COMMANDS, *(n for n in self.commands if n not in COMMANDS)]
+
+    def get_command(self, ctx, cmd_name: str):
+        if cmd_name in self.commands or cmd_name not in COMMANDS:
+            return self.commands.get(cmd_name)
+        if self._listing:
+            return TyperCommand(cmd_name, help=_help_text(*COMMANDS[cmd_name]))
+        self.commands[cmd_name] = _load_command(cmd_name, *COMMANDS[cmd_name])
+        return self.commands[cmd_name]
+
+    def format_help(self, ctx, formatter) -> None:
+        self._listing = True
+        try:
+            return super().format_help(ctx, formatter)
+        finally:
+            self._listing = False
+
+
+def _load_command(name: str, module_name: str, attribute: str):
+    """The click command of ``sgcli.cli.<module_name>.<attribute>``, named ``name``."""
+    target = getattr(importlib.import_module(f"sgcli.cli.{module_name}"), attribute)
+    if isinstance(target, typer.Typer):
+        command = typer.main.get_group(target)
+    else:
+        single = typer.Typer(rich_markup_mode="rich", add_completion=False)
+        single.command(name)(target)
+        command = typer.main.get_command(single)
+    command.name = name
+    return command
+
+
+def _help_text(module_name: str, attribute: str) -> str:
+    """The help a command shows, read from its module's source without importing it:
+    the function's docstring, or the ``help=`` of ``attribute = typer.Typer(...)``."""
+    source = (Path(__file__).parent / f"{module_name}.py").read_text(encoding="utf-8")
+    for node in ast.parse(source).body:
+        if isinstance(node, ast.FunctionDef) and node.name == attribute:
+            return ast.get_docstring(node) or ""
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == attribute for t in node.targets
+        ):
+            for keyword in getattr(node.value, "keywords", []):
+                if keyword.arg == "help":
+                    return ast.literal_eval(keyword.value)
+    return ""
 
 
 app = typer.Typer(
@@ -72,18 +131,6 @@ def _main(
 ) -> None:
     state.quiet = quiet
     state.debug = debug
-
-
-app.command("synth")(synth.synth)
-app.add_typer(data.app, name="data")
-app.command("propose")(propose.propose)
-app.command("score")(score.score)
-app.command("train-heads")(train_heads.train_heads_command)
-app.command("evaluate")(evaluate.evaluate)
-app.command("show")(show.show)
-app.command("grasp")(grasp.grasp)
-app.add_typer(support.app, name="support")
-app.add_typer(cache.app, name="cache")
 
 
 def main() -> None:
