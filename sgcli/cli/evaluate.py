@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import console, err_console, progress_bar, warn_collapsed
+from sgcli.cli._runs import fold_list, parse_ints
 from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
@@ -27,13 +28,6 @@ from sgcli.errors import ConfigError
 from sgcli.report import write_report
 from sgcli.report.tables import terminal_tables
 from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
-
-
-def parse_ints(text: str, what: str) -> list[int]:
-    try:
-        return [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"--{what} {text!r}: expected integers separated by commas, e.g. 1,5") from None
 
 
 def evaluate(
@@ -67,15 +61,7 @@ def evaluate(
     if miou_classes not in ("all", "seen"):
         raise ConfigError(f"--miou-classes {miou_classes!r}: choose all or seen")
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
-    n_folds = reader.folded_splits.get(split)
-    if fold == "all":
-        if n_folds is None:
-            raise ConfigError(f"split {split!r} has no folds; drop --fold")
-        folds = list(range(n_folds))
-    elif fold is None:
-        folds = [None]
-    else:
-        folds = parse_ints(fold, "fold")
+    folds = fold_list(reader.folded_splits, split, fold)
     shot_list = parse_ints(shots, "shots")
     request = EvaluateRequest(
         reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,

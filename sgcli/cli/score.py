@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import console, progress_bar
+from sgcli.cli._runs import fold_list, parse_ints
 from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
@@ -37,8 +38,8 @@ def score(
     ctx: typer.Context,
     dataset: Annotated[str, typer.Argument(help="graspnet or ocid.")],
     split: Annotated[str, typer.Option(help="Split whose episodes are scored.")],
-    fold: Annotated[int | None, typer.Option(help="Fold of a folded split (10i: 0..3).")] = None,
-    shots: Annotated[int, typer.Option(help="Supports per episode (k).")] = 1,
+    fold: Annotated[str | None, typer.Option(help="Fold(s) of a folded split: 0, 0,1 or all (10i: 0..3).")] = None,
+    shots: Annotated[str, typer.Option(help="Supports per episode (k); several runs: 1,5.")] = "1",
     episodes: Annotated[int | None, typer.Option("--episodes", "-n", help="Number of episodes (enumerated splits: all by default).")] = None,
     seed: Annotated[int, typer.Option(help="Episode sampling seed.")] = 0,
     embedder: EmbedderOpt = "handcrafted",
@@ -74,24 +75,27 @@ def score(
     backend = build_embedder(
         embedder, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
     )
-    request = ScoreRequest(
-        reader, backend, cache, split, fold, shots, episodes, seed, segmentator,
-        CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
-        force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
-    )  # fmt: skip
-    if calibrate:
+    runs = [(f, k) for f in fold_list(reader.folded_splits, split, fold) for k in parse_ints(shots, "shots")]
+    for run_fold, run_shots in runs:  # one embedder for every run: the model loads once
+        request = ScoreRequest(
+            reader, backend, cache, split, run_fold, run_shots, episodes, seed, segmentator,
+            CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
+            force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
+        )  # fmt: skip
+        label = "" if len(runs) == 1 else f"fold {run_fold}, {run_shots}-shot: "
+        if calibrate:
+            with progress_bar(f"embed {embedder}") as progress:
+                result = run_calibration(request, progress)
+            console.print(
+                f"{label}threshold {result.threshold:.4f}: 'target present' precision {result.precision:.3f}, "
+                f"recall {result.recall:.3f}, F1 {result.f1:.3f} on {result.positives} episodes with the target "
+                f"and {result.negatives} without; use --multi-instance --threshold {result.threshold:.4f}"
+            )
+            continue
         with progress_bar(f"embed {embedder}") as progress:
-            result = run_calibration(request, progress)
+            summary = run_score(request, progress)
         console.print(
-            f"threshold {result.threshold:.4f}: 'target present' precision {result.precision:.3f}, "
-            f"recall {result.recall:.3f}, F1 {result.f1:.3f} on {result.positives} episodes with the target "
-            f"and {result.negatives} without; use --multi-instance --threshold {result.threshold:.4f}"
+            f"{label}{summary.episodes_path}: {summary.episodes} episodes ({summary.chosen_rate:.0%} with a candidate); "
+            f"embedded {summary.crops_embedded} crops of {summary.frames_embedded} frames in {summary.embed_seconds:.1f} s, "
+            f"ranked in {summary.rank_seconds:.2f} s"
         )
-        return
-    with progress_bar(f"embed {embedder}") as progress:
-        summary = run_score(request, progress)
-    console.print(
-        f"{summary.episodes_path}: {summary.episodes} episodes ({summary.chosen_rate:.0%} with a candidate); "
-        f"embedded {summary.crops_embedded} crops of {summary.frames_embedded} frames in {summary.embed_seconds:.1f} s, "
-        f"ranked in {summary.rank_seconds:.2f} s"
-    )

@@ -74,3 +74,18 @@ def test_score_bad_input(synth_root, tmp_path):
     bad.write_bytes(b"\x00garbage")
     result = invoke(*base, "--embedder", "dino", "--checkpoint", bad)
     assert result.exit_code == 2 and "resnet.pth" in result.output
+
+
+def test_one_call_scores_every_fold_and_shot_count(synth_root, proposed):
+    """``--fold all --shots 1,2``: four runs in one call (the model loads once), as evaluate reads them."""
+    common = ["graspnet", "--root", synth_root, "--cache", proposed, "--split", "10i"]
+    result = invoke("score", *common, "--fold", "all", "--shots", "1,2", "-n", 6)
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    for fold in range(4):
+        for shots in (1, 2):
+            assert f"fold {fold}, {shots}-shot:" in text
+    assert text.count(" 6 episodes (") == 8
+    result = invoke("evaluate", *common, "--fold", "all", "--shots", "1,2", "--out", proposed / "results")
+    assert result.exit_code == 0, result.output
+    assert invoke("score", *common, "--fold", "0", "--shots", "1,x").exit_code == 2
