@@ -5,8 +5,8 @@ default (``sgcli synth``, 320x240, the classic segmentator, the handcrafted
 embedder, split 10i fold 0). For each it prints the CPU seconds
 (user + system of the process, ``os.wait4``), the wall seconds and the
 process's peak RSS, and the CPU seconds per frame or per 1000 episodes: linear
-growth shows as a flat per-unit column (the CPU seconds of a bare start-up,
-``sgcli score --help``, taken off first), and a run's length should not move its
+growth shows as a flat per-unit column (the CPU seconds of the command's bare
+start-up, ``sgcli <command> --help``, taken off first), and a run's length should not move its
 peak memory beyond the data it holds.
 
 - frames axis (8, 32, 128, 512 frames): ``propose`` over every frame, then
@@ -84,26 +84,26 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
-        startup = sgcli("score", "--help")[0]
-        print(f"start-up (sgcli score --help): {startup:.1f} CPU s")
+        startup = {stage: sgcli(stage, "--help")[0] for stage in ("propose", "score", "evaluate")}
+        print("start-up, CPU s: " + ", ".join(f"sgcli {k} --help {v:.1f}" for k, v in startup.items()))
         print(f"{'stage':9s} {'frames':>6s} {'episodes':>8s} {'CPU s':>9s} {'wall s':>9s} {'peak MB':>9s}   per unit, beyond start-up")
         for frames in frames_axis:
             root, cache = dataset(work, frames)
             common = ["graspnet", "--root", root, "--cache", cache]
-            row("propose", frames, None, sgcli("propose", *common), "CPU s / frame", frames, startup)
+            row("propose", frames, None, sgcli("propose", *common), "CPU s / frame", frames, startup["propose"])
             n = args.episodes_at_frames
-            row("score", frames, n, sgcli("score", *common, *SPLIT, "-n", n), "CPU s / 1k episodes", n / 1000, startup)
+            row("score", frames, n, sgcli("score", *common, *SPLIT, "-n", n), "CPU s / 1k episodes", n / 1000, startup["score"])
             out = work / f"results-{frames}-{n}"
-            row("evaluate", frames, n, sgcli("evaluate", *common, *SPLIT, "--out", out), "CPU s / 1k episodes", n / 1000, startup)
+            row("evaluate", frames, n, sgcli("evaluate", *common, *SPLIT, "--out", out), "CPU s / 1k episodes", n / 1000, startup["evaluate"])
         frames = args.frames_at_episodes
         root, cache = dataset(work, frames)
         common = ["graspnet", "--root", root, "--cache", cache]
         if not (cache / "graspnet-kinect").exists():
             sgcli("propose", *common)
         for n in episodes_axis:
-            row("score", frames, n, sgcli("score", *common, *SPLIT, "-n", n), "CPU s / 1k episodes", n / 1000, startup)
+            row("score", frames, n, sgcli("score", *common, *SPLIT, "-n", n), "CPU s / 1k episodes", n / 1000, startup["score"])
             out = work / f"results-{frames}-{n}"
-            row("evaluate", frames, n, sgcli("evaluate", *common, *SPLIT, "--out", out), "CPU s / 1k episodes", n / 1000, startup)
+            row("evaluate", frames, n, sgcli("evaluate", *common, *SPLIT, "--out", out), "CPU s / 1k episodes", n / 1000, startup["evaluate"])
 
 
 if __name__ == "__main__":

@@ -135,7 +135,7 @@ def shape_sam(
         _zero(lin)
     fa.q_proj.weight[0, iou_t] = 1.0
     fa.k_proj.weight[0, u] = 2.0
-    only_content = torch.zeros(d)
+    only_content = torch.zeros(d, device=fa.v_proj.weight.device)
     only_content[content] = 1.0
     fa.v_proj.weight.mul_(only_content[None])
     fa.v_proj.bias.zero_()
