@@ -21,7 +21,9 @@ the neck (and its time is left out of their decoder and post-processing).
 generator, call by call, so by default it replays the official run's decoder
 outputs and is charged the official decoder's time (``--rerun-before`` runs
 it again). Post-processing is the rest of each run (prompt encoding,
-upsampling, filters, NMS, RLE).
+upsampling, filters, NMS, RLE). With ``--encoder-autocast`` the one full
+encoder run (charged to all three) is under autocast, and only "after" runs
+the neck under it too: its masks differ from the official ones, as documented.
 
 The model is a full-size vit_b (``sam_model_registry["vit_b"]``), randomly
 initialised from a seed (no weights are downloaded). Random weights give
@@ -63,7 +65,7 @@ from sgcli.segment.sam import SamConfig, SamSegmentator  # noqa: E402
 from sgcli.segment.sam_decoder import DecodedPrompts  # noqa: E402
 from sgcli.structures import rle as rle_utils  # noqa: E402
 from sgcli.structures.frame import Frame  # noqa: E402
-from tests.segment.test_sam import shape_sam  # noqa: E402
+from tests.segment.test_sam import shape_sam, tiny_sam  # noqa: E402
 
 PHASES = ("encoder", "decoder", "post")
 
@@ -235,7 +237,10 @@ class Bench:
         self.rgb, self.source = load_frame(args.size)
         self.frame = Frame("bench", self.rgb, None, np.zeros(self.rgb.shape[:2], np.int32), {}, None)
         torch.manual_seed(args.seed)
-        sam = sam_model_registry["vit_b"](checkpoint=None).to(self.device).eval()
+        if args.model == "tiny":  # the tests' SAM: a smoke test of this script, not a timing
+            sam = tiny_sam(seed=args.seed).to(self.device).eval()
+        else:
+            sam = sam_model_registry["vit_b"](checkpoint=None).to(self.device).eval()
         self.trunk = TrunkCache(sam.image_encoder)
         self.encoder = Timed(self.trunk, self.clock)
         self.encoder.img_size = self.trunk.img_size
@@ -416,6 +421,8 @@ def main() -> None:
                         help="run the official decoder again for 'before' instead of replaying it")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--encoder-autocast", default="off", choices=list(sam_module.ENCODER_AUTOCAST))
+    parser.add_argument("--model", choices=["vit_b", "tiny"], default="vit_b",
+                        help="tiny: the tests' 256-pixel SAM, to check the script runs")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if args.threads and not args.sweep:
@@ -424,7 +431,7 @@ def main() -> None:
 
     bench = Bench(args)
     where = torch.cuda.get_device_name(bench.device) if bench.clock.cuda else "CPU"
-    print(f"frame: {bench.source}; vit_b (random, seed {args.seed}, shaped decoder); {bench.settings}")
+    print(f"frame: {bench.source}; {args.model} (random, seed {args.seed}, shaped decoder); {bench.settings}")
     print(f"torch {torch.__version__}, {where}, {torch.get_num_threads()} thread(s), "
           f"encoder autocast {args.encoder_autocast}")
     if args.sweep:

@@ -15,7 +15,7 @@ DEVICE=${DEVICE:-cuda}
 OUT=${OUT:-benchmarks/out-gpu-sam}
 mkdir -p "$OUT"
 if [ "${QUICK:-0}" = 1 ]; then
-  SIDES="2"; SIZE="--size 320"; SWEEP="8,16"
+  SIDES="4"; SIZE="--size 320 --model tiny"; SWEEP="8,16"
 else
   SIDES="16 32"; SIZE=""; SWEEP="16,32,64,128,256"
 fi
