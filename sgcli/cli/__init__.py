@@ -8,6 +8,7 @@ traceback instead).
 from __future__ import annotations
 
 import ast
+import difflib
 import importlib
 from pathlib import Path
 from typing import Annotated
@@ -63,6 +64,17 @@ class _Group(TyperGroup):
             return TyperCommand(cmd_name, help=_help_text(*COMMANDS[cmd_name]))
         self.commands[cmd_name] = _load_command(cmd_name, *COMMANDS[cmd_name])
         return self.commands[cmd_name]
+
+    def resolve_command(self, ctx, args):
+        try:
+            return super().resolve_command(ctx, args)
+        except Exception as exc:  # click's UsageError; Typer suggests only loaded commands
+            message = getattr(exc, "message", None)
+            if args and isinstance(message, str) and "Did you mean" not in message:
+                matches = difflib.get_close_matches(args[0], self.list_commands(ctx))
+                if matches:
+                    exc.message = f"{message.rstrip('.')}. Did you mean {', '.join(map(repr, matches))}?"
+            raise
 
     def format_help(self, ctx, formatter) -> None:
         self._listing = True

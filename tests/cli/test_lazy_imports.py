@@ -71,3 +71,9 @@ def test_the_listing_shows_each_command_s_own_help():
         command = group.get_command(None, name)
         first_line = command.help.strip().splitlines()[0]
         assert f"{name} {' '.join(first_line.split())}" in listing, name
+
+
+def test_a_mistyped_command_is_named_with_its_neighbour():
+    result = CliRunner().invoke(app, ["evalute"], env={"COLUMNS": "200"})
+    assert result.exit_code == 2
+    assert "No such command 'evalute'. Did you mean 'evaluate'?" in result.output
