@@ -32,6 +32,7 @@ def build_sam(
     stability_score_offset: float | None = None,
     box_nms_thresh: float | None = None,
     mask_threshold: float | None = None,
+    encoder_autocast: str | None = None,
     device: str | None = None,
 ) -> Segmentator:
     """SAM's automatic mask generation; an option left None keeps ``SamConfig``'s default."""
@@ -46,6 +47,7 @@ def build_sam(
         "stability_score_offset": stability_score_offset,
         "box_nms_thresh": box_nms_thresh,
         "mask_threshold": mask_threshold,
+        "encoder_autocast": encoder_autocast,
         "device": device,
     }
     given = {k: v for k, v in settings.items() if v is not None}

@@ -559,3 +559,15 @@ def test_more_than_255_masks_in_a_frame(sam):
     np.testing.assert_array_equal(proposals.areas, rle.decode(proposals.rles).sum(axis=(1, 2)))
     result = filter_candidates(proposals, FilterConfig(enabled=False))
     assert len(np.asarray(result.keep)) > 0
+
+
+def test_encoder_autocast_is_named_in_the_config_and_checked(sam):
+    settings = dict(points_per_side=4, pred_iou_thresh=0.1, stability_score_thresh=0.8)
+    plain = SamSegmentator(SamConfig(None, **settings), model=sam)
+    bf16 = SamSegmentator(SamConfig(None, encoder_autocast="bf16", **settings), model=sam)
+    assert "encoder_autocast" not in plain.config()  # float32 caches keep their keys
+    assert bf16.config()["encoder_autocast"] == "bf16"
+    proposals = bf16.propose(frame_of(scene()))
+    assert len(proposals) > 0 and proposals.scores.dtype == np.float32
+    with pytest.raises(ConfigError, match="unknown --sam-encoder-autocast 'fp8'; choose off, bf16, fp16"):
+        SamConfig(None, encoder_autocast="fp8")
