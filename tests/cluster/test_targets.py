@@ -28,8 +28,13 @@ def make_commands(target: str, variables: dict[str, str]) -> list[tuple[str, ...
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
 @pytest.mark.parametrize("target", sorted(TARGETS))
-def test_every_target_runs_what_make_runs(target):
-    variables = PAPER_VARIABLES | {"DEMO_EPISODES": "7", "EPISODES": "33", "CACHE": "/scratch/c"}
+def test_every_target_runs_what_make_runs(target, tmp_path):
+    # the paper targets check that their paths exist (one message for all): give them real ones
+    paths = {k: tmp_path / v.strip("/") for k, v in PAPER_VARIABLES.items()}
+    for key, path in paths.items():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.touch() if key.endswith("CKPT") else path.mkdir()
+    variables = {k: str(v) for k, v in paths.items()} | {"DEMO_EPISODES": "7", "EPISODES": "33", "CACHE": "/scratch/c"}
     expected = make_commands(target, variables)
     assert len(expected) > 3
     built = build_target(target, variables, environ={})
