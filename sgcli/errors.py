@@ -21,3 +21,14 @@ class DataError(SgcliError):
 
 class ConfigError(SgcliError):
     """An option, split file or other configuration value is invalid."""
+
+
+class SgcliWarning(UserWarning):
+    """Something the library recovered from that the user should hear of (the CLI prints one line)."""
+
+
+def warn(message: str) -> None:
+    """Tell the user, in one line, about damage the library worked around (e.g. a discarded chunk)."""
+    import warnings
+
+    warnings.warn(message, SgcliWarning, stacklevel=2)

@@ -7,6 +7,7 @@ traceback instead).
 
 from __future__ import annotations
 
+import warnings
 from typing import Annotated
 
 import typer
@@ -26,13 +27,27 @@ from sgcli.cli import (
     train_heads,
 )
 from sgcli.cli._console import err_console, state
-from sgcli.errors import SgcliError
+from sgcli.errors import SgcliError, SgcliWarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """The library's warnings (``sgcli.errors.warn``) as one line on stderr."""
+    if issubclass(category, SgcliWarning):
+        err_console.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+_default_showwarning = warnings.showwarning
 
 
 class _Group(TyperGroup):
     def invoke(self, ctx):  # noqa: D401 - click hook
         try:
-            return super().invoke(ctx)
+            with warnings.catch_warnings():
+                warnings.simplefilter("always", SgcliWarning)
+                warnings.showwarning = _show_warning
+                return super().invoke(ctx)
         except SgcliError as exc:
             if state.debug:
                 raise

@@ -12,7 +12,8 @@ from rich.table import Table
 from sgcli.cli._console import console
 from sgcli.cli.options import DEFAULT_CACHE, CacheOpt, DebugOpt, QuietOpt
 from sgcli.errors import SgcliError
-from sgcli.store.inspect import list_caches, verify_candidates
+from sgcli.datasets.registry import recorded_sources
+from sgcli.store.inspect import candidate_attrs, list_caches, verify_candidates
 
 app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)
 
@@ -56,7 +57,7 @@ def verify(
     """Check a candidates file: offsets, mask decoding, areas, boxes, heatmaps."""
     if not path.is_file():
         raise SgcliError(f"{path}: no such file; `sgcli cache ls` lists the caches")
-    problems = verify_candidates(path)
+    problems = verify_candidates(path, recorded_sources(candidate_attrs(path)))
     if problems:
         for p in problems:
             console.print(f"[red]x[/] {p}")

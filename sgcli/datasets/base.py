@@ -13,7 +13,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sgcli.errors import ConfigError
+from sgcli.store.sources import FrameSources
 from sgcli.structures.frame import Frame
+
+
+#: the parts of a frame's files each cache is computed from (``Dataset.frame_files``)
+IMAGE_FILES = ("image",)  # candidates, candidate embeddings
+SUPPORT_FILES = ("image", "masks")  # support embeddings
+LABEL_FILES = ("masks", "grasps")  # the instance index
 
 
 @dataclass(frozen=True)
@@ -117,6 +124,26 @@ class Dataset(ABC):
     @abstractmethod
     def rgb_path(self, key: str) -> Path:
         """The colour image file of a frame (to match files named by other tools)."""
+
+    def frame_files(self, key: str, parts: tuple[str, ...] = ("image",)) -> list[Path]:
+        """The files a frame is read from, for the caches' fingerprints (``sgcli.store.sources``).
+
+        Args:
+            parts: which of them: ``image`` (colour, depth, intrinsics: what
+                ``propose`` and the candidate embeddings read), ``masks`` (the
+                instance labels: the support embeddings), ``grasps`` (the
+                grasp labels). Optional files are listed whether or not they
+                exist (their appearance changes the fingerprint).
+        """
+        return [self.rgb_path(key)] if "image" in parts else []
+
+    def sources(self, parts: tuple[str, ...] = ("image",)) -> FrameSources:
+        """The fingerprints of ``frame_files(key, parts)`` (one object per parts, so a run hashes
+        a frame's contents at most once)."""
+        cache = self.__dict__.setdefault("_sources", {})
+        if parts not in cache:
+            cache[parts] = FrameSources(self.root, lambda key: self.frame_files(key, parts))
+        return cache[parts]
 
     @abstractmethod
     def read_instances(self, key: str) -> FrameLabels:

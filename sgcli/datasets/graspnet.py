@@ -222,6 +222,18 @@ class GraspNetDataset(Dataset):
         camera_dir, frame = self._paths(key)
         return camera_dir / "rgb" / f"{frame}.png"
 
+    def frame_files(self, key: str, parts: tuple[str, ...] = ("image",)) -> list[Path]:
+        camera_dir, frame = self._paths(key)
+        files = []
+        if "image" in parts:
+            files += [camera_dir / "rgb" / f"{frame}.png", camera_dir / "depth" / f"{frame}.png"]
+            files += [camera_dir / "meta" / f"{frame}.mat", camera_dir / "camK.npy"]
+        if "masks" in parts:
+            files.append(camera_dir / "label" / f"{frame}.png")
+        if "grasps" in parts:
+            files.append(camera_dir / "rect" / f"{frame}.npy")
+        return files
+
     def load(self, key: str) -> Frame:
         camera_dir, frame = self._paths(key)
         rgb = read_rgb(camera_dir / "rgb" / f"{frame}.png")

@@ -15,7 +15,9 @@ Layout: attrs ``schema``, ``dataset``, ``root``, ``labels`` (JSON of
 ``labels_config``); ``frames/key``,
 ``frames/scene`` (vlen str), ``frames/height``, ``frames/width`` (pixels),
 ``frames/start`` (row offsets, n_frames + 1: the instances of frame i are rows
-start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``.
+start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``;
+``frames/source_stat`` (``sgcli.store.sources``: the stat fingerprint of each
+frame's label files; a frame whose files changed since is read again).
 """
 
 from __future__ import annotations
@@ -29,9 +31,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo
+from sgcli.datasets.base import LABEL_FILES, Dataset, FrameLabels, FrameRef, InstanceInfo
+from sgcli.errors import SgcliError
 from sgcli.store.atomic import atomic_h5
 from sgcli.store.layout import CacheLayout
+from sgcli.store.sources import DIGEST_BYTES, STAT_COLUMN, FrameSources
 from sgcli.structures.progress import Progress
 
 SCHEMA = "sgcli.index/1"
@@ -98,29 +102,50 @@ def _labels_attr(dataset: Dataset) -> str:
     return json.dumps(dataset.labels_config(), sort_keys=True)
 
 
-def _read(path: Path, root: str, labels: str = "{}") -> dict[str, IndexedFrame]:
+_DATASETS = ("frames/key", "frames/scene", "frames/height", "frames/width", "frames/start") + tuple(
+    f"instances/{name}" for name in _COLUMNS
+)
+
+
+def _read(path: Path, root: str, labels: str = "{}", sources: FrameSources | None = None) -> dict[str, IndexedFrame]:
     """Frames of a cached index; none if it is missing or was built for another root or
-    other labels settings (an index without the ``labels`` attr counts as ``{}``)."""
+    other labels settings (an index without the ``labels`` attr counts as ``{}``), and not
+    those whose label files changed since (their stat fingerprint differs: they are read again).
+
+    Raises:
+        SgcliError: the file is not a readable index (it names the file: delete it, it is rebuilt).
+    """
     if not path.is_file():
         return {}
-    with h5py.File(path, "r") as f:
-        if (
-            f.attrs.get("schema") != SCHEMA
-            or f.attrs.get("root") != root
-            or f.attrs.get("labels", "{}") != labels
-        ):
-            return {}
-        keys = [k.decode() for k in f["frames/key"][:]]
-        scenes = [s.decode() for s in f["frames/scene"][:]]
-        heights, widths, start = f["frames/height"][:], f["frames/width"][:], f["frames/start"][:]
-        cols = [f[f"instances/{name}"][:].tolist() for name in _COLUMNS]
+    fix = "delete it (the index is rebuilt from the labels)"
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("schema") != SCHEMA:
+                raise SgcliError(f"{path}: not an sgcli index file (schema {f.attrs.get('schema')!r}); {fix}")
+            if f.attrs.get("root") != root or f.attrs.get("labels", "{}") != labels:
+                return {}
+            missing = [name for name in _DATASETS if name not in f]
+            if missing:
+                raise SgcliError(f"{path}: an index file without {', '.join(missing[:3])}; {fix}")
+            keys = [k.decode() for k in f["frames/key"][:]]
+            scenes = [s.decode() for s in f["frames/scene"][:]]
+            heights, widths, start = f["frames/height"][:], f["frames/width"][:], f["frames/start"][:]
+            cols = [f[f"instances/{name}"][:].tolist() for name in _COLUMNS]
+            stat = f[STAT_COLUMN][:] if STAT_COLUMN in f else None
+    except OSError as exc:
+        raise SgcliError(f"{path}: not a readable HDF5 file ({exc}); {fix}") from None
+    if len(start) != len(keys) + 1 or len({len(c) for c in cols}) > 1 or (len(start) and start[-1] != len(cols[0])):
+        raise SgcliError(f"{path}: its frame offsets do not match its instances; {fix}")
     rows = [InstanceInfo(*values) for values in zip(*cols)]
+    fresh = range(len(keys))
+    if stat is not None and sources is not None:
+        fresh = [i for i, key in enumerate(keys) if bytes(stat[i]) == sources.stat(key)]
     return {
-        key: IndexedFrame(
+        keys[i]: IndexedFrame(
             scenes[i],
             FrameLabels(int(heights[i]), int(widths[i]), tuple(rows[start[i] : start[i + 1]])),
         )
-        for i, key in enumerate(keys)
+        for i in fresh
     }
 
 
@@ -143,6 +168,8 @@ def _write(path: Path, dataset: Dataset, frames: dict[str, IndexedFrame]) -> Non
             "frames/width", data=[frames[k].labels.width for k in index.keys], dtype=np.int32
         )
         f.create_dataset("frames/start", data=start)
+        stat = [np.frombuffer(dataset.sources(LABEL_FILES).stat(k), np.uint8) for k in index.keys]
+        f.create_dataset(STAT_COLUMN, data=np.asarray(stat, np.uint8).reshape(len(index.keys), DIGEST_BYTES))
         for name in _COLUMNS:
             f.create_dataset(f"instances/{name}", data=getattr(index, name))
 
@@ -161,7 +188,9 @@ def build_index(
     """
     path = CacheLayout.of(cache_dir, dataset).index() if cache_dir is not None else None
     frames = (
-        _read(path, str(dataset.root.resolve()), _labels_attr(dataset)) if path is not None else {}
+        _read(path, str(dataset.root.resolve()), _labels_attr(dataset), dataset.sources(LABEL_FILES))
+        if path is not None
+        else {}
     )
     missing = [r for r in refs if r.key not in frames]
     if missing:

@@ -482,6 +482,20 @@ class OcidDataset(Dataset):
         seq_dir, name = self._locate(key)
         return seq_dir / "rgb" / name
 
+    def frame_files(self, key: str, parts: tuple[str, ...] = ("image",)) -> list[Path]:
+        seq_dir, name = self._locate(key)
+        files = []
+        if "image" in parts:
+            files += [seq_dir / "rgb" / name, seq_dir / "depth" / name]
+        if "masks" in parts:
+            files += [seq_dir / "seg_mask_instances_combi" / name, seq_dir / "labels.txt"]
+            files.append(seq_dir / "seg_mask_labeled_combi" / name)
+        if "grasps" in parts:
+            stem = Path(name).stem
+            folder = seq_dir / "Annotations_per_class" / stem
+            files += sorted(folder.glob(f"*/{stem}.txt")) if folder.is_dir() else [folder]
+        return files
+
     def load(self, key: str) -> Frame:
         """Read one frame.
 

@@ -56,3 +56,21 @@ def resolve_root(name: str, root: Path | None) -> Path:
     if not value:
         raise ConfigError(f"no dataset root for {name}: pass --root DIR or set {env}")
     return Path(value)
+
+
+def recorded_sources(attrs: dict):
+    """The frames a cache file says it was computed from (its ``dataset``, ``camera`` and
+    ``source_root`` attrs, ``sgcli.store.sources``), for ``sgcli cache verify``; None when the
+    file records no root or the root cannot be read any more."""
+    from sgcli.datasets.base import IMAGE_FILES
+    from sgcli.errors import SgcliError
+    from sgcli.store.sources import ROOT_ATTR
+
+    root, name = str(attrs.get(ROOT_ATTR, "")), str(attrs.get("dataset", ""))
+    if not root or name not in DATASETS or not Path(root).is_dir():
+        return None
+    try:
+        dataset = open_dataset(name, Path(root), camera=str(attrs.get("camera", "")) or None)
+    except SgcliError:
+        return None
+    return dataset.sources(IMAGE_FILES)

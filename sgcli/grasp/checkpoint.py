@@ -23,6 +23,20 @@ from sgcli.grasp.heads import HeadsPreset, build_head
 SCHEMA = "sgcli.heads/1"
 
 
+def _check_preset(preset: HeadsPreset) -> None:
+    """Raise ValueError unless the preset's fields have the types and ranges a head needs."""
+    for head in ("quality", "angle", "width"):
+        widths = preset.widths(head)
+        if not widths or not all(isinstance(w, int) and w > 0 for w in widths):
+            raise ValueError(f"preset {head} widths {widths!r} are not positive integers")
+    if not isinstance(preset.long_side, int) or preset.long_side < 8:
+        raise ValueError(f"preset long_side {preset.long_side!r} is not an integer >= 8")
+    if not isinstance(preset.batch_size, int) or preset.batch_size < 1:
+        raise ValueError(f"preset batch_size {preset.batch_size!r} is not an integer >= 1")
+    if not isinstance(preset.lr, int | float) or not preset.lr > 0:
+        raise ValueError(f"preset lr {preset.lr!r} is not a positive number")
+
+
 @dataclass
 class HeadsCheckpoint:
     """What ``heads.pt`` holds."""
@@ -86,25 +100,44 @@ class HeadsCheckpoint:
         try:
             data = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises many types for foreign files
-            raise SgcliError(f"{path}: not a readable heads checkpoint ({str(exc).splitlines()[0][:120]})") from None
+            why = " ".join(str(exc).split())
+            why = why if len(why) <= 160 else why[:157].rsplit(" ", 1)[0] + " ..."
+            raise SgcliError(
+                f"{path}: not a readable heads checkpoint ({why}); train one with `sgcli train-heads` "
+                "or pass another --heads"
+            ) from None
         if not isinstance(data, dict) or data.get("schema") != SCHEMA:
             raise SgcliError(f"{path}: not an sgcli heads checkpoint (no {SCHEMA} schema); train one with `sgcli train-heads`")
-        preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
-        return cls(
-            preset,
-            Bins(**data["bins"]),
-            data["dataset"],
-            data["heatmap"],
-            data["state"],
-            data.get("optimizer", {}),
-            data.get("epochs", {}),
-            data.get("losses", {}),
-            data.get("validation", {}),
-            data.get("best_epoch", {}),
-            data.get("last_state", {}),
-            data.get("collapsed", {}),
-            data.get("loss_region", "all"),
-        )
+        fix = "train it again with `sgcli train-heads` (delete this file first) or pass another --heads"
+        missing = [k for k in ("preset", "bins", "dataset", "heatmap", "state") if k not in data]
+        if missing:
+            raise SgcliError(f"{path}: heads checkpoint without {', '.join(missing)}; {fix}")
+        try:
+            preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+            _check_preset(preset)
+            bins = Bins(**data["bins"])
+            checkpoint = cls(
+                preset,
+                bins,
+                data["dataset"],
+                data["heatmap"],
+                data["state"],
+                data.get("optimizer", {}),
+                data.get("epochs", {}),
+                data.get("losses", {}),
+                data.get("validation", {}),
+                data.get("best_epoch", {}),
+                data.get("last_state", {}),
+                data.get("collapsed", {}),
+                data.get("loss_region", "all"),
+            )
+            for head in checkpoint.state:
+                checkpoint.model(head)  # the weights fit the preset's architecture
+        except (TypeError, ValueError, KeyError, AttributeError, RuntimeError) as exc:
+            why = " ".join(str(exc).split())
+            why = why if len(why) <= 160 else why[:157].rsplit(" ", 1)[0] + " ..."
+            raise SgcliError(f"{path}: heads checkpoint with unusable contents ({why}); {fix}") from None
+        return checkpoint
 
     def warning(self) -> str | None:
         """One line when a head collapsed (its output does not depend on the input), else None."""

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, skipped_pairs
 from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError
@@ -44,7 +44,7 @@ from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_write_text
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import read_episodes
+from sgcli.store.episodes import check_episodes_sources, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -284,8 +284,14 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     if request.skipped_pairs not in SKIPPED_PAIRS:
         raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
     heads = HeadsCheckpoint.load(request.heads) if request.heads is not None else None
+    if heads is not None and heads.dataset and heads.dataset != dataset.name:
+        raise ConfigError(
+            f"{request.heads}: heads trained on {heads.dataset}, not {dataset.name}; pass heads trained "
+            f"on {dataset.name} (`sgcli train-heads {dataset.name}`)"
+        )
     runs = []
-    with open_candidates(run.candidates) as candidates:
+    keys = sorted({r.key for fold in request.folds for r in dataset.frame_refs(request.split, fold)})
+    with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         embeddings = None
         for fold in request.folds:
             index = build_index(dataset, dataset.frame_refs(request.split, fold), request.cache)
@@ -294,8 +300,12 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                 episodes_path = run.episodes(key.episodes)
                 results = read_episodes(episodes_path)
                 _check_labels(dataset, results.attrs, episodes_path)
+                check_episodes_sources(episodes_path, results, candidates.table)
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
-                    embeddings = EmbeddingStore(run.embeddings, run.support_embeddings)
+                    embeddings = EmbeddingStore(
+                        run.embeddings, run.support_embeddings, dataset.sources(IMAGE_FILES),
+                        dataset.sources(SUPPORT_FILES),
+                    )  # fmt: skip
                 skipped = _skipped(dataset, request.split, fold, index, results.attrs)
                 metrics, rows = evaluate_run(
                     dataset, results, candidates, heads,

@@ -6,7 +6,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, Dataset
 from sgcli.segment.base import Segmentator
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.store.candidates import CandidateWriter
@@ -82,6 +82,7 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
         propose_config(dataset, segmentator, filter_config),
         shape,
         request.force,
+        sources=dataset.sources(IMAGE_FILES),
     )
     new = candidates = raw = 0
     try:

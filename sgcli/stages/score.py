@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, split_episodes
 from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError, DataError, SgcliError
@@ -31,7 +31,7 @@ from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.ranking import TOP_K, prototype, rank
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
-from sgcli.store.episodes import write_episodes
+from sgcli.store.episodes import episodes_sources, write_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -113,6 +113,8 @@ def embed_split(
         {**base_config, "candidates_hash": candidates.attrs.get("config_hash")},
         base_config,
         force,
+        sources=dataset.sources(IMAGE_FILES),
+        support_sources=dataset.sources(SUPPORT_FILES),
     )
     frames = crops = 0
     try:
@@ -236,9 +238,9 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
         raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {embedder.name}")
     key = request.key  # validates the names before any work
     paths = request.run
-    with open_candidates(paths.candidates) as candidates:
+    keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
+    with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         episodes = request.sample()
-        keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
         missing = [k for k in {e.query for e in episodes} if k not in candidates.table.position]
         if missing:
             raise DataError(
@@ -252,7 +254,9 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
         )
         embed_seconds = time.perf_counter() - start
         start = time.perf_counter()
-        embeddings = EmbeddingStore(paths.embeddings, paths.support_embeddings)
+        embeddings = EmbeddingStore(
+            paths.embeddings, paths.support_embeddings, dataset.sources(IMAGE_FILES), dataset.sources(SUPPORT_FILES)
+        )
         if finetune.steps > 0:
             features_of = finetuned_features(
                 dataset, candidates, embedder, request.crop_config, finetune, request.seed
@@ -278,6 +282,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
             "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
             "finetune": json.dumps(finetune.to_json()),
             "labels": json.dumps(dataset.labels_config(), sort_keys=True),
+            "sources": episodes_sources(results.episodes, candidates.table),
         }
     path = paths.episodes(key)
     write_episodes(path, results)
@@ -288,7 +293,8 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
 def run_calibration(request: ScoreRequest, progress: Progress | None = None) -> Calibration:
     """Pick the multi-instance threshold on episodes of the request's split (``sgcli.fewshot.calibrate``)."""
     dataset, paths = request.dataset, request.run
-    with open_candidates(paths.candidates) as candidates:
+    keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
+    with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         positives = request.sample()
         refs = [r for r in dataset.frame_refs(request.split, request.fold) if r.key in candidates.table.position]
         embed_split(

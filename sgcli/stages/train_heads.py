@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, Dataset
 from sgcli.datasets.index import build_index
 from sgcli.errors import DataError, SgcliError
 from sgcli.grasp.bins import Bins
@@ -18,7 +18,7 @@ from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.train import EpochReport, Sample, TrainProgress, train_heads
 from sgcli.store.candidates import open_candidates
-from sgcli.store.episodes import read_episodes
+from sgcli.store.episodes import check_episodes_sources, episodes_frames, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, HeadsKey, RunLayout
 
 
@@ -82,7 +82,9 @@ def run_train_heads(
     index = build_index(dataset, dataset.frame_refs(request.split), request.cache)
     samples = samples_from_episodes(results, request.heatmap, index)
     out = request.heads_path
-    with open_candidates(run.candidates) as candidates:
+    sources = dataset.sources(IMAGE_FILES)
+    with open_candidates(run.candidates, sources, sorted(episodes_frames(results.episodes))) as candidates:
+        check_episodes_sources(episodes_path, results, candidates.table)
         checkpoint = train_heads(
             dataset, samples, candidates, out, request.preset, request.epochs, request.heads,
             request.heatmap, request.device, request.seed, request.batch_size, request.lr, progress,

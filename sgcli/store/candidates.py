@@ -14,7 +14,10 @@ Schema ``sgcli.candidates/1``:
   the size is the frame's), ``masks/bbox`` (x, y, w, h float32 pixels),
   ``masks/area`` (pixels), ``masks/score``, ``masks/stability``,
   ``masks/point`` (x, y prompt point, NaN where none); ``heatmaps`` (n, h, w)
-  uint8 quantised probabilities (255 = 1.0), one row per chunk, gzip.
+  uint8 quantised probabilities (255 = 1.0), one row per chunk, gzip;
+- what it was computed from (``sgcli.store.sources``): attr ``source_root``,
+  ``frames/source_stat`` and ``frames/source_content`` (16 bytes per frame;
+  absent in files written before them).
 
 Heatmaps of frames whose size gives another heatmap shape than the first
 frame's are resized to the file's ``heatmap_shape`` (datasets have one frame
@@ -33,6 +36,7 @@ from sgcli import __version__
 from sgcli.errors import SgcliError
 from sgcli.store.config_hash import canonical_json, config_hash
 from sgcli.store.ragged import BYTES, Column, RaggedTable, RaggedWriter, table_files
+from sgcli.store.sources import FrameSources
 from sgcli.structures.proposals import Proposals
 
 SCHEMA = "sgcli.candidates/1"
@@ -66,6 +70,7 @@ class CandidateWriter:
         config: dict,
         heatmap_shape: tuple[int, int],
         force: bool = False,
+        sources: FrameSources | None = None,
     ) -> None:
         self.heatmap_shape = tuple(int(v) for v in heatmap_shape)
         attrs = {
@@ -78,7 +83,7 @@ class CandidateWriter:
             "version": __version__,
             "heatmap_shape": np.asarray(self.heatmap_shape, np.int32),
         }
-        self.table = RaggedWriter(path, candidate_columns(self.heatmap_shape), attrs, force)
+        self.table = RaggedWriter(path, candidate_columns(self.heatmap_shape), attrs, force, sources=sources)
 
     def done_keys(self) -> list[str]:
         return self.table.done_keys()
@@ -129,7 +134,8 @@ class CandidateStore:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self.table = RaggedTable(table_files(self.path))
+        required = tuple(c.name for c in candidate_columns((1, 1)))
+        self.table = RaggedTable(table_files(self.path), SCHEMA, required)
         self.attrs = self.table.attrs
         self.config = json.loads(self.attrs.get("config", "{}"))
         self.keys = self.table.keys
@@ -174,8 +180,16 @@ class CandidateStore:
         self.close()
 
 
-def open_candidates(path: Path) -> CandidateStore:
-    """A complete candidates file (or shard set), for the stages after ``propose``."""
+def open_candidates(
+    path: Path, sources: FrameSources | None = None, keys: list[str] | None = None
+) -> CandidateStore:
+    """A complete candidates file (or shard set), for the stages after ``propose``.
+
+    Args:
+        sources: the dataset's frames: refuse when a frame of ``keys`` (the
+            frames the caller uses that the file holds; None: all) was
+            segmented from files that changed since.
+    """
     try:
         store = CandidateStore(path)
     except SgcliError as exc:
@@ -183,4 +197,11 @@ def open_candidates(path: Path) -> CandidateStore:
     if not store.complete:
         store.close()
         raise SgcliError(f"{path}: incomplete candidates file; rerun `sgcli propose` to finish it")
+    if sources is not None:
+        used = store.keys if keys is None else [k for k in keys if k in store.table.position]
+        try:
+            store.table.check_sources(used, sources, "rerun `sgcli propose` with --force")
+        except BaseException:
+            store.close()
+            raise
     return store

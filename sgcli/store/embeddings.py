@@ -10,6 +10,10 @@ Two ragged tables (``sgcli.store.ragged``) written side by side by ``score``:
   every labelled instance, from its ground-truth mask (what a support
   contributes); independent of the segmentator.
 
+Both record, per frame, the fingerprints of the frame's input files
+(``sgcli.store.sources``), so embeddings of frames that changed since are
+refused rather than mixed.
+
 Embeddings depend only on the frame, never on the episode: every episode
 set, shot count and seed reuses them (a matrix product per episode).
 """
@@ -24,6 +28,7 @@ import numpy as np
 from sgcli import __version__
 from sgcli.store.config_hash import canonical_json, config_hash
 from sgcli.store.ragged import Column, RaggedTable, RaggedWriter, table_files
+from sgcli.store.sources import FrameSources
 
 CANDIDATE_SCHEMA = "sgcli.embeddings/1"
 SUPPORT_SCHEMA = "sgcli.supports/1"
@@ -53,12 +58,15 @@ class EmbeddingWriter:
         candidate_config: dict,
         support_config: dict,
         force: bool = False,
+        sources: FrameSources | None = None,
+        support_sources: FrameSources | None = None,
     ) -> None:
         self.candidates = RaggedWriter(
             candidate_path,
             [Column("embedding", np.float16, (dim,))],
             _attrs(CANDIDATE_SCHEMA, dataset, embedder, candidate_config),
             force,
+            sources=sources,
         )
         try:
             self.supports = RaggedWriter(
@@ -66,6 +74,7 @@ class EmbeddingWriter:
                 [Column("instance_id", np.int32), Column("embedding", np.float16, (dim,))],
                 _attrs(SUPPORT_SCHEMA, dataset, embedder, support_config),
                 force,
+                sources=support_sources,
             )
         except BaseException:
             self.candidates.close()
@@ -101,13 +110,25 @@ class EmbeddingWriter:
 class EmbeddingStore:
     """Candidate and support embeddings read into memory for ranking."""
 
-    def __init__(self, candidate_path: Path, support_path: Path) -> None:
-        with RaggedTable(table_files(candidate_path)) as table:
+    def __init__(
+        self,
+        candidate_path: Path,
+        support_path: Path,
+        sources: FrameSources | None = None,
+        support_sources: FrameSources | None = None,
+    ) -> None:
+        """Read both tables; with the sources, refuse frames computed from files that changed since."""
+        fix = "rerun `sgcli score` with --force"
+        with RaggedTable(table_files(candidate_path), CANDIDATE_SCHEMA, ("embedding",)) as table:
+            if sources is not None:
+                table.check_sources(table.keys, sources, fix)
             self.candidate_attrs = table.attrs
             self.candidate_keys = table.keys
             self.candidate_start = table.start
             self.candidate_embedding = table.read("embedding").astype(np.float32)
-        with RaggedTable(table_files(support_path)) as table:
+        with RaggedTable(table_files(support_path), SUPPORT_SCHEMA, ("instance_id", "embedding")) as table:
+            if support_sources is not None:
+                table.check_sources(table.keys, support_sources, fix)
             self.support_attrs = table.attrs
             ids = table.read("instance_id")
             embedding = table.read("embedding").astype(np.float32)

@@ -4,7 +4,9 @@ Schema ``sgcli.episodes/1``. attrs: ``schema``, ``dataset``, ``camera``,
 ``split``, ``fold`` (-1 = none), ``shots``, ``seed``, ``support_mode``,
 ``min_area``, ``segmentator``, ``embedder``, ``threshold`` (NaN = single-best
 mode), ``candidates_hash``, ``embeddings_hash``, ``config`` (JSON),
-``version``. Datasets, one row per episode:
+``version``, ``sources`` (digest of the candidates' content fingerprints of
+every frame the episodes name, ``sgcli.store.sources``; checked by the
+stages that read the episodes with the candidates). Datasets, one row per episode:
 
 | name | shape | meaning |
 |---|---|---|
@@ -32,7 +34,8 @@ from sgcli import __version__
 from sgcli.errors import SgcliError
 from sgcli.store.atomic import atomic_h5
 from sgcli.store.config_hash import canonical_json
-from sgcli.store.ragged import TEXT
+from sgcli.store.ragged import TEXT, RaggedTable
+from sgcli.store.sources import sources_digest
 from sgcli.structures.episodes import Episode, EpisodeResults
 from sgcli.structures.supports import SupportRef
 
@@ -86,6 +89,29 @@ def read_episodes(path: Path) -> EpisodeResults:
         for q, c, row in zip(queries, classes, supports)
     ]
     return EpisodeResults(episodes, above_start=above_start, above_rows=above_rows, attrs=attrs, **arrays)
+
+
+def episodes_frames(episodes) -> set[str]:
+    """Every frame an episode list names: queries and support frames."""
+    return {e.query for e in episodes} | {s.key for e in episodes for s in e.supports}
+
+
+def episodes_sources(episodes, candidates: RaggedTable) -> str:
+    """What episodes were scored from: the candidates' content fingerprints of their frames
+    (``sgcli.store.sources``; '' where the candidates file records none). Stored as ``sources``."""
+    return sources_digest(episodes_frames(episodes), candidates.content_of)
+
+
+def check_episodes_sources(path: Path, results: EpisodeResults, candidates: RaggedTable) -> None:
+    """Refuse episodes scored from other candidates of their frames than the file now holds."""
+    stored = str(results.attrs.get("sources", ""))
+    if not stored:
+        return  # scored before episodes recorded their sources
+    if episodes_sources(results.episodes, candidates) != stored:
+        raise SgcliError(
+            f"{path}: scored from other candidates than {candidates.files[0]} now holds (its frames "
+            "were segmented again since); rerun `sgcli score` with --force"
+        )
 
 
 def config_json(config: dict) -> str:

@@ -10,6 +10,7 @@ import h5py
 import numpy as np
 
 from sgcli.errors import SgcliError
+from sgcli.store.sources import CONTENT_COLUMN, ROOT_ATTR, STAT_COLUMN, FrameSources, changed_message
 from sgcli.structures import rle as rle_utils
 
 
@@ -65,12 +66,23 @@ def list_caches(cache_dir: Path) -> list[CacheEntry]:
     return [e for e in entries if e is not None]
 
 
-def verify_candidates(path: Path) -> list[str]:
+def candidate_attrs(path: Path) -> dict:
+    """A cache file's attrs ({} when it does not open: :func:`verify_candidates` says why)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return dict(f.attrs)
+    except OSError:
+        return {}
+
+
+def verify_candidates(path: Path, sources: FrameSources | None = None) -> list[str]:
     """Problems found in a candidates file (empty = it is sound).
 
-    Checks the schema, that the ragged offsets are consistent, that every RLE
-    decodes to its frame's size with the stored area and box, and the heatmap
-    shape.
+    Checks the schema, that the ragged offsets are consistent, that every
+    frame appears once, that every RLE decodes to its frame's size with the
+    stored area and box, the heatmap shape, and with ``sources`` (the dataset
+    the file records, ``sgcli.store.sources``) that no frame's files changed
+    since it was segmented.
     """
     problems: list[str] = []
     try:
@@ -80,6 +92,11 @@ def verify_candidates(path: Path) -> list[str]:
     with f:
         if not str(f.attrs.get("schema", "")).startswith("sgcli.candidates/"):
             return [f"schema is {f.attrs.get('schema')!r}, not a candidates file"]
+        missing = [n for n in ("frames/key", "frames/start", "frames/height", "frames/width", "frames/n_raw",
+                               "frames/plane_rle", "masks/rle", "masks/bbox", "masks/area", "masks/score",
+                               "masks/stability", "masks/point", "heatmaps") if n not in f]  # fmt: skip
+        if missing or "heatmap_shape" not in f.attrs:
+            return [f"lacks {', '.join(missing) or 'the heatmap_shape attr'}: delete it and rerun `sgcli propose`"]
         if not f.attrs.get("complete", False):
             problems.append("not complete: the run that writes it has not finished")
         start = f["frames/start"][:]
@@ -89,11 +106,30 @@ def verify_candidates(path: Path) -> list[str]:
         for name in ("frames/key", "frames/height", "frames/width", "frames/n_raw", "frames/plane_rle"):
             if len(f[name]) != n_frames:
                 problems.append(f"{name} has {len(f[name])} entries for {n_frames} frames")
+        for name in (STAT_COLUMN, CONTENT_COLUMN):
+            if name in f and len(f[name]) != n_frames:
+                problems.append(f"{name} has {len(f[name])} entries for {n_frames} frames")
         for name in ("masks/rle", "masks/bbox", "masks/area", "masks/score", "masks/stability", "masks/point", "heatmaps"):
             if len(f[name]) != n_rows:
                 problems.append(f"{name} has {len(f[name])} rows for {n_rows} candidates")
         if problems:
             return problems
+        names = [k.decode() if isinstance(k, bytes) else k for k in f["frames/key"][:]]
+        repeated = sorted({k for k in names if names.count(k) > 1}) if len(set(names)) != len(names) else []
+        if repeated:
+            problems.append(
+                f"{len(repeated)} frame(s) appear more than once ({', '.join(repeated[:3])}): frames were "
+                "lost when the cache was joined; rerun `sgcli propose` with --force"
+            )
+        if sources is not None and STAT_COLUMN in f and CONTENT_COLUMN in f and not repeated:
+            changed = sources.changed(names, f[STAT_COLUMN][:], f[CONTENT_COLUMN][:])
+            if changed:
+                problems.append(
+                    changed_message(path, changed, str(f.attrs.get(ROOT_ATTR, "")), sources.root,
+                                    "rerun `sgcli propose` with --force")  # fmt: skip
+                )
+        elif STAT_COLUMN not in f:
+            pass  # written before fingerprints: nothing to compare
         expected_shape = tuple(int(v) for v in f.attrs["heatmap_shape"])
         if f["heatmaps"].shape[1:] != expected_shape:
             problems.append(f"heatmaps of shape {f['heatmaps'].shape[1:]}, attrs say {expected_shape}")

@@ -34,10 +34,19 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sgcli.errors import SgcliError
-from sgcli.store.atomic import atomic_h5, partial_path
+from sgcli.errors import SgcliError, warn
+from sgcli.store.atomic import atomic_h5, atomic_write_text, partial_path
 from sgcli.store.config_hash import describe_difference
 from sgcli.store.lock import WriterLock
+from sgcli.store.sources import (
+    CONTENT_COLUMN,
+    DIGEST_BYTES,
+    ROOT_ATTR,
+    STAT_COLUMN,
+    FrameSources,
+    changed_message,
+    check_sources,
+)
 
 TEXT = h5py.string_dtype()
 BYTES = h5py.vlen_dtype(np.uint8)
@@ -67,6 +76,13 @@ def _json_attrs(attrs: Mapping) -> dict:
     return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in attrs.items()}
 
 
+def _chunk_number(path: Path) -> int:
+    try:
+        return int(path.stem.split("-", 1)[1])
+    except (IndexError, ValueError):
+        return 0
+
+
 def _write_bytes(ds: h5py.Dataset, row: int, values) -> None:
     """Write variable-length byte rows one by one: h5py would read a batch of equal-length
     rows as one 2-D array and refuse it."""
@@ -93,9 +109,20 @@ class RaggedWriter:
         columns: the table's datasets (besides ``frames/key`` and ``frames/start``).
         attrs: file attributes; ``attrs["config"]`` (JSON text) and
             ``attrs["config_hash"]`` identify the configuration.
-        force: discard an existing file or partial run of another configuration.
+        force: discard an existing file or partial run of another configuration,
+            or one computed from frames whose files changed since.
         flush_frames, flush_seconds: write a chunk after this many buffered
             frames, or when the oldest buffered frame is this old.
+        sources: the frames' input files (``sgcli.store.sources``): adds the
+            per-frame fingerprint columns, and refuses (or with ``force``
+            discards) frames already written whose files changed since.
+
+    Resuming over damage: a chunk that does not open or lacks a dataset (cut
+    short, overwritten) is discarded with a one-line warning and its frames
+    are redone; a chunk holding a frame of an earlier chunk likewise. Chunk
+    numbers only grow (the next is one past the largest), so a lost chunk
+    never makes two share a name. An unreadable ``attrs.json`` is refused
+    with the fix; a partial folder without chunks is removed.
     """
 
     def __init__(
@@ -106,11 +133,20 @@ class RaggedWriter:
         force: bool = False,
         flush_frames: int = 16,
         flush_seconds: float = 30.0,
+        sources: FrameSources | None = None,
     ) -> None:
         self.path = Path(path)
         self.partial = partial_path(self.path)
-        self.columns = columns
+        self.sources = sources
+        self.columns = list(columns)
+        if sources is not None:
+            self.columns += [
+                Column(STAT_COLUMN, np.uint8, (DIGEST_BYTES,), per_frame=True),
+                Column(CONTENT_COLUMN, np.uint8, (DIGEST_BYTES,), per_frame=True),
+            ]
         self.attrs = dict(attrs)
+        if sources is not None:
+            self.attrs[ROOT_ATTR] = str(sources.root)
         self.flush_frames = flush_frames
         self.flush_seconds = flush_seconds
         self._buffer: list[tuple[str, Mapping, Mapping, int]] = []
@@ -131,6 +167,11 @@ class RaggedWriter:
             return True
         if force:
             return False
+        if stored.get("schema") != self.attrs.get("schema"):
+            raise SgcliError(
+                f"{source}: not a {self.attrs.get('schema')} file (schema {stored.get('schema')!r}); "
+                "delete it or pass --force to replace it"
+            )
         try:
             why = describe_difference(json.loads(stored.get("config", "{}")), json.loads(self.attrs["config"]))
         except (TypeError, ValueError):
@@ -140,27 +181,62 @@ class RaggedWriter:
             "pass --force to replace it, or another --cache"
         )
 
+    def _write_partial_attrs(self) -> None:
+        atomic_write_text(self.partial / ATTRS_FILE, json.dumps(_json_attrs(self.attrs)))
+
+    def _stored_partial_attrs(self) -> dict | None:
+        """The partial folder's attrs; None when it has none (a kill right after creating it)."""
+        attrs_file = self.partial / ATTRS_FILE
+        if not attrs_file.is_file():
+            return None
+        try:
+            stored = json.loads(attrs_file.read_text())
+            if not isinstance(stored, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise SgcliError(
+                f"{attrs_file}: unreadable ({exc}); delete {self.partial} (its frames are redone) "
+                "or pass --force"
+            ) from None
+        return stored
+
     def _open(self, force: bool) -> None:
         self._reopened = False
         try:
             self.partial.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise SgcliError(f"{self.partial.parent}: cannot create the cache folder ({exc}); pass a writable --cache") from None
+        if self.partial.exists() and not self.partial.is_dir():
+            raise SgcliError(f"{self.partial}: in the way of the cache's partial folder; delete it")
         if self.partial.is_dir():
-            attrs_file = self.partial / ATTRS_FILE
-            stored = json.loads(attrs_file.read_text()) if attrs_file.is_file() else {}
-            if not self._refuse_other_config(stored, self.partial, force):
+            stored = None if force else self._stored_partial_attrs()
+            if stored is None and not force and not any(self.partial.glob("chunk-*.h5")):
+                shutil.rmtree(self.partial)  # nothing was written into it
+            elif stored is None and not force:
+                raise SgcliError(
+                    f"{self.partial}: chunks without their {ATTRS_FILE}; delete the folder (its frames "
+                    "are redone) or pass --force"
+                )
+            elif force or not self._refuse_other_config(stored, self.partial, force):
                 shutil.rmtree(self.partial)
         if self.path.exists():
             try:
                 with h5py.File(self.path, "r") as f:
                     same = self._refuse_other_config(dict(f.attrs), self.path, force)
-            except OSError:
-                same = False  # unreadable: rebuild
+                    if same and self.sources is not None and STAT_COLUMN in f and CONTENT_COLUMN in f:
+                        keys = [k.decode() if isinstance(k, bytes) else k for k in f["frames/key"][:]]
+                        stored_root = str(f.attrs.get(ROOT_ATTR, ""))
+                        same = not self._changed(keys, f[STAT_COLUMN][:], f[CONTENT_COLUMN][:], stored_root, force)
+            except OSError as exc:
+                if not force:
+                    raise SgcliError(
+                        f"{self.path}: not a readable HDF5 file ({exc}); delete it or pass --force to rebuild it"
+                    ) from None
+                same = False
             if same and not self.partial.is_dir():
                 # Adding frames to a finished file: it becomes the first chunk again.
                 self.partial.mkdir()
-                (self.partial / ATTRS_FILE).write_text(json.dumps(_json_attrs(self.attrs)))
+                self._write_partial_attrs()
                 os.replace(self.path, self.partial / "chunk-000000.h5")
                 self._reopened = True
             else:
@@ -168,16 +244,63 @@ class RaggedWriter:
         if not self.partial.is_dir():
             try:
                 self.partial.mkdir()
-                (self.partial / ATTRS_FILE).write_text(json.dumps(_json_attrs(self.attrs)))
-            except OSError as exc:
+                self._write_partial_attrs()
+            except (OSError, SgcliError) as exc:
                 raise SgcliError(f"{self.partial.parent}: cannot write the cache here ({exc}); pass a writable --cache") from None
         for leftover in self.partial.glob("*.tmp"):
             leftover.unlink()  # a chunk being written when the run was killed
-        self._chunks = sorted(self.partial.glob("chunk-*.h5"))
+        self._chunks: list[Path] = []
         self._done: list[str] = []
-        for chunk in self._chunks:
+        self._next = 1 + max((_chunk_number(c) for c in self.partial.glob("chunk-*.h5")), default=0)
+        stat, content = [], []
+        for chunk in sorted(self.partial.glob("chunk-*.h5"), key=_chunk_number):
+            keys, why = self._read_chunk(chunk, stat, content)
+            if why:
+                warn(f"{chunk}: {why}; discarded, its frames are redone")
+                chunk.unlink()
+                continue
+            self._chunks.append(chunk)
+            self._done.extend(keys)
+        if self.sources is not None and self._done:
+            if self._changed(self._done, stat, content, str(self.attrs.get(ROOT_ATTR, "")), force):
+                for chunk in self._chunks:
+                    chunk.unlink()
+                self._chunks, self._done, self._reopened = [], [], False
+
+    def _changed(self, keys: list[str], stat, content, stored_root: str, force: bool) -> bool:
+        """True (with ``force``) when frames of ``keys`` were written from files that changed since;
+        without ``force`` that is refused, naming the frames."""
+        changed = self.sources.changed(keys, stat, content)
+        if changed and not force:
+            raise SgcliError(changed_message(self.path, changed, stored_root, self.sources.root, "pass --force to rebuild it"))
+        return bool(changed)
+
+    def _read_chunk(self, chunk: Path, stat: list, content: list) -> tuple[list[str], str]:
+        """A chunk's frame keys, appending its fingerprints; or the reason it cannot be used."""
+        done = set(self._done)
+        try:
             with h5py.File(chunk, "r") as f:
-                self._done.extend(k.decode() if isinstance(k, bytes) else k for k in f["frames/key"][:])
+                keys = [k.decode() if isinstance(k, bytes) else k for k in f["frames/key"][:]]
+                start = f["frames/start"][:]
+                if len(start) != len(keys) + 1 or (len(start) and int(start[0]) != 0):
+                    return [], "its frame offsets do not match its frames"
+                for col in self.columns:
+                    if col.name in (STAT_COLUMN, CONTENT_COLUMN) and col.name not in f:
+                        continue  # written before fingerprints: not checked
+                    if col.name not in f:
+                        return [], f"it lacks {col.name}"
+                    want = len(keys) if col.per_frame else int(start[-1])
+                    if len(f[col.name]) != want:
+                        return [], f"{col.name} has {len(f[col.name])} entries, not {want}"
+                if len(set(keys)) != len(keys) or done.intersection(keys):
+                    return [], "it repeats frames of another chunk"
+                if self.sources is not None:
+                    unknown = np.zeros((len(keys), DIGEST_BYTES), np.uint8)
+                    stat.extend(f[STAT_COLUMN][:] if STAT_COLUMN in f else unknown)
+                    content.extend(f[CONTENT_COLUMN][:] if CONTENT_COLUMN in f else unknown)
+        except (OSError, KeyError, ValueError) as exc:
+            return [], f"unreadable ({exc})"
+        return keys, ""
 
     # ---- writing --------------------------------------------------------------------
     def done_keys(self) -> list[str]:
@@ -186,6 +309,8 @@ class RaggedWriter:
 
     def append(self, key: str, frame_values: Mapping, row_values: Mapping, n_rows: int) -> None:
         """Add one frame: its per-frame values and its ``n_rows`` rows."""
+        if self.sources is not None:
+            frame_values = {**frame_values, **self.sources.values(key)}
         if not self._buffer:
             self._buffer_since = time.monotonic()
         self._buffer.append((key, dict(frame_values), dict(row_values), n_rows))
@@ -196,7 +321,9 @@ class RaggedWriter:
         """Write the buffered frames as one chunk file (atomically)."""
         if not self._buffer:
             return
-        chunk = self.partial / f"chunk-{len(self._chunks) + 1:06d}.h5"
+        # one past the largest number ever used here: a lost chunk never makes two share a name
+        chunk = self.partial / f"chunk-{self._next:06d}.h5"
+        self._next += 1
         keys = [b[0] for b in self._buffer]
         counts = np.array([b[3] for b in self._buffer], np.int64)
         with atomic_h5(chunk) as f:
@@ -226,6 +353,12 @@ class RaggedWriter:
             shutil.rmtree(self.partial)
             self._lock.release()
             return self.path
+        keys = self.done_keys()
+        if len(set(keys)) != len(keys):
+            repeated = sorted({k for k in keys if keys.count(k) > 1})
+            raise SgcliError(
+                f"{self.partial}: frames {repeated[:3]} are in two chunks; delete the folder and rerun"
+            )
         sources = [h5py.File(c, "r") for c in self._chunks]
         try:
             with atomic_h5(self.path) as out:
@@ -249,10 +382,13 @@ class RaggedWriter:
             offset += int(s["frames/start"][-1])
         out.create_dataset("frames/start", data=np.concatenate(starts))
         for col in self.columns:
-            total = sum(len(s[col.name]) for s in sources)
+            total = sum(len(s[col.name]) if col.name in s else len(s["frames/key"]) for s in sources)
             ds = _create(out, col, total)
             row = 0
             for s in sources:
+                if col.name not in s:  # a fingerprint column of a chunk written before them: unknown (zeros)
+                    row += len(s["frames/key"])
+                    continue
                 src = s[col.name]
                 n = len(src)
                 if not n:
@@ -275,6 +411,23 @@ class RaggedWriter:
             self.flush()
         finally:
             self._lock.release()
+
+
+def _check_schema(path: Path, handle: h5py.File, schema: str | None, required: tuple[str, ...]) -> None:
+    found = handle.attrs.get("schema")
+    if isinstance(found, bytes):
+        found = found.decode(errors="replace")
+    if schema is not None and found != schema:
+        raise SgcliError(
+            f"{path}: not a {schema} file (schema {found!r}); delete it or rerun the stage that writes it "
+            "with --force"
+        )
+    missing = [name for name in required if name not in handle]
+    if missing:
+        raise SgcliError(
+            f"{path}: a {found or 'cache'} file without {', '.join(missing[:3])}; delete it or rerun the "
+            "stage that writes it with --force"
+        )
 
 
 def shard_path(path: Path, shard: int, n_shards: int) -> Path:
@@ -336,11 +489,38 @@ class RaggedTable:
 
     Frame ``i`` of the table is frame ``i - offset`` of the shard holding it;
     row numbers are global (shard row + the rows of the shards before it).
+
+    Args:
+        files: the file, or the shards in order.
+        schema: the ``schema`` attr the files must carry (None: any).
+        required: datasets the files must hold besides ``frames/key`` and ``frames/start``.
+
+    Raises:
+        SgcliError: a file that does not open, is not of ``schema``, lacks a
+            dataset, repeats a frame, or is a shard of another configuration;
+            the message names the file and says to delete it or rebuild it
+            with ``--force``.
     """
 
-    def __init__(self, files: list[Path]) -> None:
+    def __init__(self, files: list[Path], schema: str | None = None, required: tuple[str, ...] = ()) -> None:
         self.files = list(files)
-        self.handles = [h5py.File(p, "r") for p in self.files]
+        self.handles = []
+        try:
+            for p in self.files:
+                try:
+                    self.handles.append(h5py.File(p, "r"))
+                except OSError as exc:
+                    raise SgcliError(
+                        f"{p}: not a readable HDF5 file ({exc}); delete it or rerun the stage that writes "
+                        "it with --force"
+                    ) from None
+                _check_schema(p, self.handles[-1], schema, ("frames/key", "frames/start", *required))
+            self._index()
+        except BaseException:
+            self.close()
+            raise
+
+    def _index(self) -> None:
         first = self.handles[0]
         self.attrs = dict(first.attrs)
         for p, h in zip(self.files[1:], self.handles[1:]):
@@ -349,9 +529,14 @@ class RaggedTable:
                     f"{p}: a shard of another configuration than {self.files[0].name}; rerun it"
                 )
         keys, starts, frame_offsets, row_offsets = [], [np.zeros(1, np.int64)], [0], [0]
-        for h in self.handles:
+        for p, h in zip(self.files, self.handles):
             k = [v.decode() if isinstance(v, bytes) else v for v in h["frames/key"][:]]
             s = h["frames/start"][:]
+            if len(s) != len(k) + 1:
+                raise SgcliError(
+                    f"{p}: {len(k)} frames but {len(s)} frame offsets; delete it or rerun the stage "
+                    "that writes it with --force"
+                )
             keys.extend(k)
             starts.append(s[1:] + row_offsets[-1])
             frame_offsets.append(frame_offsets[-1] + len(k))
@@ -361,6 +546,33 @@ class RaggedTable:
         self._frame_offsets = np.asarray(frame_offsets)
         self._row_offsets = np.asarray(row_offsets)
         self.position = {k: i for i, k in enumerate(keys)}
+        if len(self.position) != len(keys):
+            repeated = sorted({k for i, k in enumerate(keys) if self.position[k] != i})
+            raise SgcliError(
+                f"{self.files[0]}: frames {repeated[:3]} appear more than once; delete it or rerun the "
+                "stage that writes it with --force"
+            )
+
+    def frame_values(self, name: str, keys: list[str]) -> np.ndarray | None:
+        """A per-frame dataset's values of ``keys`` (in that order); None if a file lacks it."""
+        if not all(name in h for h in self.handles):
+            return None
+        values = np.concatenate([h[name][:] for h in self.handles])
+        return values[[self.position[k] for k in keys]] if keys else values[:0]
+
+    def check_sources(self, keys: list[str], sources: FrameSources, fix: str) -> None:
+        """Refuse when a frame of ``keys`` was computed from files that changed since (``sgcli.store.sources``)."""
+        stat, content = self.frame_values(STAT_COLUMN, keys), self.frame_values(CONTENT_COLUMN, keys)
+        if stat is None or content is None:
+            return  # written before fingerprints
+        check_sources(self.files[0], keys, stat, content, str(self.attrs.get(ROOT_ATTR, "")), sources, fix)
+
+    def content_of(self, key: str) -> bytes | None:
+        """The stored content fingerprint of a frame (None: not recorded or not in the table)."""
+        if key not in self.position or not all(CONTENT_COLUMN in h for h in self.handles):
+            return None
+        value = bytes(self.read(CONTENT_COLUMN, frame=key))
+        return value if any(value) else None
 
     @property
     def complete(self) -> bool:
