@@ -202,6 +202,7 @@ class RaggedWriter:
 
     def _open(self, force: bool) -> None:
         self._reopened = False
+        self._done: list[str] = []
         try:
             self.partial.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -233,6 +234,10 @@ class RaggedWriter:
                         f"{self.path}: not a readable HDF5 file ({exc}); delete it or pass --force to rebuild it"
                     ) from None
                 same = False
+            if same and not force:
+                _, why = self._read_chunk(self.path, [], [])
+                if why:
+                    raise SgcliError(f"{self.path}: {why}; delete it or pass --force to rebuild it")
             if same and not self.partial.is_dir():
                 # Adding frames to a finished file: it becomes the first chunk again.
                 self.partial.mkdir()
@@ -250,7 +255,6 @@ class RaggedWriter:
         for leftover in self.partial.glob("*.tmp"):
             leftover.unlink()  # a chunk being written when the run was killed
         self._chunks: list[Path] = []
-        self._done: list[str] = []
         self._next = 1 + max((_chunk_number(c) for c in self.partial.glob("chunk-*.h5")), default=0)
         stat, content = [], []
         for chunk in sorted(self.partial.glob("chunk-*.h5"), key=_chunk_number):
