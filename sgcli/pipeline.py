@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.errors import ConfigError, DataError
+from sgcli.errors import ConfigError, DataError, check_number
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import prototype, rank
 from sgcli.fewshot.registry import build_embedder
@@ -198,6 +198,7 @@ class Pipeline:
             raise ConfigError(f"--max-opening must be > 0 metres, got {max_opening}")
         if not finger_depth >= 0:
             raise ConfigError(f"--finger-depth must be >= 0 metres, got {finger_depth}")
+        check_number("--threshold", threshold, minimum=-1, maximum=1)  # a cosine similarity
         self.segmentator = build_segmentator(segmentator, None, device=device, **(segmentator_options or {}))
         self.embedder = build_embedder(embedder, device=device, **(embedder_options or {}))
         self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None

@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 
 from sgcli.datasets.imageio import read_rgb, write_png
-from sgcli.errors import ConfigError, DataError
+from sgcli.errors import ConfigError, DataError, SgcliError
+from sgcli.store.atomic import check_writable
 from sgcli.structures.supports import SupportPicture
 
 
@@ -85,9 +86,13 @@ def add_support(
         source = f"box {list(box)} taken as the mask (no SAM checkpoint)"
     SupportPicture(rgb, target, str(image))  # validates size and emptiness
     folder = Path(base) / name
-    folder.mkdir(parents=True, exist_ok=True)
     index_path = folder / "support.json"
-    index = json.loads(index_path.read_text()) if index_path.is_file() else {"name": name, "pictures": []}
+    index = read_index(index_path) if index_path.is_file() else {"name": name, "pictures": []}
+    check_writable(folder, "--supports-dir")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SgcliError(f"{folder}: cannot create the support set here ({exc}); pass a writable --supports-dir") from None
     n = len(index["pictures"])
     write_png(folder / f"{n:03d}.png", rgb)
     write_png(folder / f"{n:03d}.mask.png", target.astype(np.uint8) * 255)
@@ -96,6 +101,21 @@ def add_support(
     tmp.write_text(json.dumps(index, indent=2))
     os.replace(tmp, index_path)
     return folder
+
+
+def read_index(path: Path) -> dict:
+    """A set's ``support.json``, checked: a JSON object whose ``pictures`` lists image and mask names."""
+    fix = f"fix it, or delete {Path(path).parent} and add its pictures again with `sgcli support add`"
+    try:
+        index = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise DataError(f"{path}: not a readable support.json ({' '.join(str(exc).split())}); {fix}") from None
+    pictures = index.get("pictures") if isinstance(index, dict) else None
+    if not isinstance(pictures, list) or not all(
+        isinstance(p, dict) and isinstance(p.get("image"), str) and isinstance(p.get("mask"), str) for p in pictures
+    ):
+        raise DataError(f"{path}: no \"pictures\" list of {{\"image\": ..., \"mask\": ...}} entries; {fix}")
+    return index
 
 
 def load_supports(spec: str | Path, base: Path | None = None) -> list[SupportPicture]:
@@ -110,7 +130,7 @@ def load_supports(spec: str | Path, base: Path | None = None) -> list[SupportPic
         raise DataError(
             f"{folder}: no support set here (no support.json); create it with `sgcli support add {Path(text).name} IMAGE --mask M.png`"
         )
-    index = json.loads(index_path.read_text())
+    index = read_index(index_path)
     return [
         SupportPicture(read_rgb(folder / p["image"]), read_mask(folder / p["mask"]), str(folder / p["image"]))
         for p in index["pictures"]

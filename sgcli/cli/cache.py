@@ -11,8 +11,8 @@ from rich.table import Table
 
 from sgcli.cli._console import console
 from sgcli.cli.options import DEFAULT_CACHE, CacheOpt, DebugOpt, QuietOpt
-from sgcli.errors import SgcliError
 from sgcli.datasets.registry import recorded_sources
+from sgcli.errors import SgcliError
 from sgcli.store.inspect import candidate_attrs, list_caches, verify_candidates
 
 app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)

@@ -27,6 +27,7 @@ from sgcli.errors import ConfigError
 from sgcli.report import write_report
 from sgcli.report.tables import terminal_tables
 from sgcli.stages.evaluate import EvaluateRequest, run_evaluate
+from sgcli.store.atomic import check_writable
 
 
 def parse_ints(text: str, what: str) -> list[int]:
@@ -81,6 +82,8 @@ def evaluate(
         reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
         heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes, skipped_pairs,
     )  # fmt: skip
+    if report is not None:
+        check_writable(report, "--report")
     if heads is not None:
         warn_collapsed(heads)
     with progress_bar("evaluate") as progress:

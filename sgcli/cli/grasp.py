@@ -19,9 +19,9 @@ from sgcli.cli.options import (
     SupportsDirOpt,
 )
 from sgcli.datasets.camera import read_depth, read_intrinsics
-from sgcli.datasets.imageio import read_rgb
+from sgcli.datasets.imageio import check_image_suffix, read_rgb
 from sgcli.errors import SgcliError
-from sgcli.store.atomic import atomic_write_text
+from sgcli.store.atomic import atomic_write_text, check_writable
 
 #: exit code when the target is not in the scene (multi-instance threshold)
 NOT_FOUND = 3
@@ -52,6 +52,10 @@ def grasp(
     from sgcli.pipeline import Pipeline
     from sgcli.support import load_supports
 
+    check_writable(out, "--out")  # both outputs are refused before either is written
+    if overlay is not None:
+        check_image_suffix(overlay, "--overlay")
+        check_writable(overlay, "--overlay")
     image = read_rgb(rgb)
     depth_m = read_depth(depth, depth_factor)
     K = read_intrinsics(intrinsics)

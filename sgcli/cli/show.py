@@ -23,9 +23,11 @@ from sgcli.cli.options import (
     SplitFileOpt,
     SupportModeOpt,
 )
+from sgcli.datasets.imageio import check_image_suffix
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError, SgcliError
 from sgcli.report import episode_details, episode_row, save_image
+from sgcli.store.atomic import check_writable
 from sgcli.store.episodes import read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 
@@ -78,6 +80,8 @@ def show(
     """Draw one episode: the query's candidates and the chosen one, its heatmap, the supports and the grasps."""
     if scale is not None and not 0 < scale <= 8:
         raise ConfigError(f"--scale {scale}: choose a value in (0, 8]")
+    check_image_suffix(out, "--out")
+    check_writable(out, "--out")
     reader = open_dataset(
         dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment
     )

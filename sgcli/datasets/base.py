@@ -16,7 +16,6 @@ from sgcli.errors import ConfigError
 from sgcli.store.sources import FrameSources
 from sgcli.structures.frame import Frame
 
-
 #: the parts of a frame's files each cache is computed from (``Dataset.frame_files``)
 IMAGE_FILES = ("image",)  # candidates, candidate embeddings
 SUPPORT_FILES = ("image", "masks")  # support embeddings

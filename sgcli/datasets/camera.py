@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from sgcli.datasets.imageio import read_depth_mm
+from sgcli.datasets.imageio import check_depth_factor, read_depth_mm
 from sgcli.errors import DataError
 
 
@@ -41,16 +41,32 @@ def read_intrinsics(path: Path) -> np.ndarray:
         raise DataError(f"{path}: not readable intrinsics ({str(exc).splitlines()[0][:100]})") from None
     if K.shape != (3, 3):
         raise DataError(f"{path}: intrinsics of shape {K.shape}, expected a 3x3 matrix")
+    check_intrinsics(K, path)
     return K
+
+
+def check_intrinsics(K: np.ndarray, source: Path | str) -> None:
+    """Refuse a camera matrix with non-finite entries or focal lengths that are not positive."""
+    if not np.isfinite(K).all() or not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise DataError(
+            f"{source}: intrinsics {np.round(K, 3).tolist()} need finite entries and positive fx, fy; "
+            "pass the camera's calibration"
+        )
 
 
 def read_depth(path: Path, factor: float = 1000.0) -> np.ndarray:
     """Depth in metres from a uint16 png (millimetres / ``factor``) or a float ``.npy`` in metres."""
     path = Path(path)
+    check_depth_factor(factor)
     if path.suffix == ".npy":
         if not path.is_file():
             raise DataError(f"{path}: depth file not found")
-        depth = np.load(path).astype(np.float32)
+        try:
+            depth = np.asarray(np.load(path, allow_pickle=False), np.float32)
+        except (OSError, ValueError, TypeError) as exc:
+            raise DataError(
+                f"{path}: not a readable depth .npy ({' '.join(str(exc).split())[:120]}); pass HxW float metres"
+            ) from None
         if depth.ndim != 2:
             raise DataError(f"{path}: depth of shape {depth.shape}, expected HxW metres")
         depth[~(depth > 0)] = np.nan

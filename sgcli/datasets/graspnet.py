@@ -34,7 +34,8 @@ import numpy as np
 import scipy.io
 
 from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo, SplitSpec
-from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
+from sgcli.datasets.camera import check_intrinsics
+from sgcli.datasets.imageio import check_depth_factor, read_depth_mm, read_label, read_rgb
 from sgcli.datasets.splits import SplitDef, check_split_ids, load_split_file
 from sgcli.errors import ConfigError, DataError
 from sgcli.structures import rectangles
@@ -92,6 +93,12 @@ class GraspNetDataset(Dataset):
         self.split_file = Path(split_file) if split_file is not None else None
         if self.split_file is not None:
             overrides = load_split_file(self.split_file, scene_type=int)
+            framed = [name for name, split in overrides.items() if split.frames is not None]
+            if framed:
+                raise ConfigError(
+                    f"{self.split_file}: split {framed[0]!r} lists \"frames\", which GraspNet splits do not "
+                    "take (they cover whole scenes); give its \"scenes\" instead"
+                )
             check_split_ids(overrides, self.split_file, set(self._scene_ids), self._known_objects())
             self.splits.update(overrides)
         self.split_names = tuple(self.splits)
@@ -133,7 +140,12 @@ class GraspNetDataset(Dataset):
         for scene in self._scene_ids:
             path = self.root / "scenes" / f"scene_{scene:04d}" / "object_id_list.txt"
             if path.is_file():
-                objects |= {int(v) for v in path.read_text().split()}
+                try:
+                    objects |= {int(v) for v in path.read_text().split()}
+                except (ValueError, UnicodeDecodeError) as exc:
+                    raise DataError(
+                        f"{path}: not a list of integer object ids ({exc}); re-extract the scene"
+                    ) from None
         return objects
 
     def scene_ids(self) -> list[int]:
@@ -188,16 +200,27 @@ class GraspNetDataset(Dataset):
             if "intrinsic_matrix" in meta:
                 intrinsics = np.asarray(meta["intrinsic_matrix"], dtype=np.float64)
             if "factor_depth" in meta:
-                factor = float(np.asarray(meta["factor_depth"]).reshape(-1)[0])
+                try:
+                    factor = float(np.asarray(meta["factor_depth"], np.float64).reshape(-1)[0])
+                except (TypeError, ValueError, IndexError):
+                    factor = float("nan")
+                check_depth_factor(factor, f"{path}: factor_depth")
         if intrinsics is None:
             cam_k = camera_dir / "camK.npy"
             if not cam_k.is_file():
                 raise DataError(
                     f"{path}: no intrinsic_matrix and no {cam_k.name} beside it; re-extract the scene"
                 )
-            intrinsics = np.load(cam_k).astype(np.float64)
+            try:
+                intrinsics = np.asarray(np.load(cam_k, allow_pickle=False), np.float64)
+            except (OSError, ValueError, TypeError) as exc:
+                raise DataError(
+                    f"{cam_k}: not a readable .npy file ({' '.join(str(exc).split())[:100]}); re-extract the scene"
+                ) from None
+            path = cam_k
         if intrinsics.shape != (3, 3):
-            raise DataError(f"{path}: intrinsics of shape {intrinsics.shape}, expected 3x3")
+            raise DataError(f"{path}: intrinsics of shape {intrinsics.shape}, expected 3x3; re-extract the scene")
+        check_intrinsics(intrinsics, path)
         return intrinsics, factor
 
     def _read_grasps(self, camera_dir: Path, frame: str) -> Grasps:
@@ -215,6 +238,8 @@ class GraspNetDataset(Dataset):
                 f"{path}: rect array of shape {rows.shape}, expected (N, 7) rows "
                 "[cx, cy, open_x, open_y, height, score, object_id]; re-extract the rect labels"
             )
+        # Rows with NaN or inf are no grasps (OCID's reader drops them too).
+        rows = rows[np.isfinite(rows).all(axis=1)]
         rects, scores, object_ids = rectangles.from_graspnet(rows)
         return Grasps(rects, object_ids + 1, scores)
 

@@ -20,6 +20,27 @@ def _read(path: Path, flags: int) -> np.ndarray:
     return image
 
 
+#: picture suffixes OpenCV writes
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def check_depth_factor(factor: float, source: Path | str = "--depth-factor") -> None:
+    """Refuse a depth factor (png units per metre) that is not a positive finite number."""
+    import math
+
+    if not (isinstance(factor, int | float) and math.isfinite(factor) and factor > 0):
+        raise DataError(
+            f"{source}: depth factor {factor!r} (png units per metre) must be a positive number, "
+            "e.g. 1000 for millimetres"
+        )
+
+
+def check_image_suffix(path: Path, option: str) -> None:
+    """Refuse, before any work, a picture name OpenCV cannot write."""
+    if Path(path).suffix.lower() not in IMAGE_SUFFIXES:
+        raise DataError(f"{option} {path}: a picture must end in {', '.join(IMAGE_SUFFIXES)}; rename it")
+
+
 def read_rgb(path: Path) -> np.ndarray:
     """An 8-bit colour image -> (H, W, 3) uint8 RGB."""
     image = _read(path, cv2.IMREAD_COLOR)
@@ -35,6 +56,7 @@ def read_depth_mm(path: Path, factor: float = 1000.0) -> np.ndarray:
 
     Read unchanged: PIL would decode 16-bit pngs as int32.
     """
+    check_depth_factor(factor, path)
     image = _read(path, cv2.IMREAD_UNCHANGED)
     if image.ndim != 2 or image.dtype != np.uint16:
         raise DataError(
@@ -67,7 +89,10 @@ def read_label(path: Path) -> np.ndarray:
 def write_png(path: Path, image: np.ndarray) -> None:
     """Write a png (RGB uint8 (H, W, 3), or single-channel uint8/uint16)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot create its folder ({exc}); pass a writable path") from None
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
     if not cv2.imwrite(str(path), image):

@@ -108,9 +108,10 @@ _DATASETS = ("frames/key", "frames/scene", "frames/height", "frames/width", "fra
 
 
 def _read(path: Path, root: str, labels: str = "{}", sources: FrameSources | None = None) -> dict[str, IndexedFrame]:
-    """Frames of a cached index; none if it is missing or was built for another root or
-    other labels settings (an index without the ``labels`` attr counts as ``{}``), and not
-    those whose label files changed since (their stat fingerprint differs: they are read again).
+    """Frames of a cached index; none if it is missing or was built under other labels
+    settings (an index without the ``labels`` attr counts as ``{}``) or, written before
+    fingerprints, for another root; and not those whose label files changed since (their
+    stat fingerprint differs: they are read again).
 
     Raises:
         SgcliError: the file is not a readable index (it names the file: delete it, it is rebuilt).
@@ -122,7 +123,9 @@ def _read(path: Path, root: str, labels: str = "{}", sources: FrameSources | Non
         with h5py.File(path, "r") as f:
             if f.attrs.get("schema") != SCHEMA:
                 raise SgcliError(f"{path}: not an sgcli index file (schema {f.attrs.get('schema')!r}); {fix}")
-            if f.attrs.get("root") != root or f.attrs.get("labels", "{}") != labels:
+            # With fingerprints the frames' files decide (a moved or copied root keeps its index);
+            # an index written before them is only trusted for the root it was built from.
+            if f.attrs.get("labels", "{}") != labels or (STAT_COLUMN not in f and f.attrs.get("root") != root):
                 return {}
             missing = [name for name in _DATASETS if name not in f]
             if missing:

@@ -32,7 +32,7 @@ import numpy as np
 from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, skipped_pairs
 from sgcli.datasets.index import build_index
-from sgcli.errors import ConfigError
+from sgcli.errors import ConfigError, check_number
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
@@ -41,7 +41,7 @@ from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.metrics.segmentation import IoUAccumulator
 from sgcli.report.tables import markdown_report, mean_over_folds, run_name
-from sgcli.store.atomic import atomic_write_text
+from sgcli.store.atomic import atomic_write_text, check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
 from sgcli.store.episodes import check_episodes_sources, read_episodes
@@ -76,6 +76,20 @@ class EvaluateRequest:
     miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
     # pairs the enumeration skipped for a grasp-less instance: COCO misses (GSMR-CNN) or left out
     skipped_pairs: str = "miss"
+
+    def __post_init__(self) -> None:
+        for k in self.shots:
+            check_number("--shots", k, minimum=1, integer=True)
+        check_number("--finetune-steps", self.finetune_steps, minimum=0, integer=True)
+        if self.out is not None:
+            check_writable(self.out, "--out")
+        if self.heads is not None:
+            trained_on = HeadsCheckpoint.load(self.heads).dataset
+            if trained_on and trained_on != self.dataset.name:
+                raise ConfigError(
+                    f"{self.heads}: heads trained on {trained_on}, not {self.dataset.name}; pass heads "
+                    f"trained on {self.dataset.name} (`sgcli train-heads {self.dataset.name}`)"
+                )
 
     @property
     def run(self) -> RunLayout:
@@ -284,11 +298,6 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     if request.skipped_pairs not in SKIPPED_PAIRS:
         raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
     heads = HeadsCheckpoint.load(request.heads) if request.heads is not None else None
-    if heads is not None and heads.dataset and heads.dataset != dataset.name:
-        raise ConfigError(
-            f"{request.heads}: heads trained on {heads.dataset}, not {dataset.name}; pass heads trained "
-            f"on {dataset.name} (`sgcli train-heads {dataset.name}`)"
-        )
     runs = []
     keys = sorted({r.key for fold in request.folds for r in dataset.frame_refs(request.split, fold)})
     with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:

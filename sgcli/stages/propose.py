@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sgcli.datasets.base import IMAGE_FILES, Dataset
+from sgcli.errors import SgcliError, check_number
 from sgcli.segment.base import Segmentator
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.store.candidates import CandidateWriter
@@ -29,6 +30,9 @@ class ProposeRequest:
     shard: tuple[int, int] | None = None  # (K, N): the K-th of N contiguous blocks
     limit: int | None = None  # only the first N frames (before sharding)
     force: bool = False  # replace a file written with another configuration
+
+    def __post_init__(self) -> None:
+        check_number("--limit", self.limit, minimum=0, integer=True)
 
 
 @dataclass
@@ -99,8 +103,10 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
                 raw += len(proposals)
             if progress is not None:
                 progress(i + 1, len(refs))
-    except BaseException:
-        writer.close()  # the partial file stays: the next run resumes from it
+    except BaseException as exc:
+        # The partial file stays: the next run resumes from it. A bad input (SgcliError) keeps
+        # only what was flushed before it, so refusing a file early leaves no cache behind.
+        writer.close(flush=not isinstance(exc, SgcliError))
         raise
     final = writer.finish()
     return ProposeSummary(

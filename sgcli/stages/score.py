@@ -23,7 +23,7 @@ import numpy as np
 from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, split_episodes
 from sgcli.datasets.index import build_index
-from sgcli.errors import ConfigError, DataError, SgcliError
+from sgcli.errors import ConfigError, DataError, SgcliError, check_number
 from sgcli.fewshot.base import Embedder
 from sgcli.fewshot.calibrate import Calibration, best_similarity, calibrate
 from sgcli.fewshot.crops import CropConfig, masked_crops
@@ -57,6 +57,16 @@ class ScoreRequest:
     threshold: float | None = None  # multi-instance: keep every candidate at or above it
     force: bool = False
     finetune: FinetuneConfig = FinetuneConfig(steps=0)
+
+    def __post_init__(self) -> None:
+        check_number("--shots", self.shots, minimum=1, integer=True)
+        check_number("--episodes", self.episodes, minimum=1, integer=True)
+        check_number("--min-area", self.min_area, minimum=0, below=1)
+        check_number("--threshold", self.threshold, minimum=-1, maximum=1)  # a cosine similarity
+        check_number("--crop-margin", self.crop_config.margin, minimum=0)
+        check_number("--finetune-steps", self.finetune.steps, minimum=0, integer=True)
+        if self.finetune.steps:
+            check_number("--finetune-lr", self.finetune.lr, above=0)
 
     @property
     def run(self) -> RunLayout:
@@ -141,8 +151,8 @@ def embed_split(
                 crops += len(masks)
             if progress is not None:
                 progress(i + 1, len(keys))
-    except BaseException:
-        writer.close()
+    except BaseException as exc:
+        writer.close(flush=not isinstance(exc, SgcliError))  # as in propose: a bad input keeps no buffer
         raise
     writer.finish()
     return frames, crops
@@ -163,7 +173,7 @@ def cached_features(embeddings: EmbeddingStore):
             supports = np.stack([embeddings.support(s.key, s.instance_id) for s in episode.supports])
             return supports, embeddings.candidates_of(episode.query)
         except KeyError as exc:
-            raise SgcliError(f"{exc.args[0]}: not in the embedding cache; rerun `sgcli score` without --limit") from None
+            raise SgcliError(f"{exc.args[0]}: not in the embedding cache; rerun `sgcli score` on this split (with --force if the cache is stale)") from None
 
     return features
 

@@ -12,11 +12,12 @@ from pathlib import Path
 
 from sgcli.datasets.base import IMAGE_FILES, Dataset
 from sgcli.datasets.index import build_index
-from sgcli.errors import DataError, SgcliError
+from sgcli.errors import ConfigError, DataError, SgcliError, check_number
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.train import EpochReport, Sample, TrainProgress, train_heads
+from sgcli.store.atomic import check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import check_episodes_sources, episodes_frames, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, HeadsKey, RunLayout
@@ -44,6 +45,16 @@ class TrainHeadsRequest:
     loss_region: str = "all"  # where the angle and width losses count (sgcli.grasp.train)
     validation_fraction: float = 0.1  # of the split's frames, held out for the per-epoch figures
     keep: str = "last"  # whose weights each head keeps: the last epoch's or the best held-out one's
+
+    def __post_init__(self) -> None:
+        check_number("--epochs", self.epochs, minimum=1, integer=True)
+        check_number("--batch-size", self.batch_size, minimum=1, integer=True)
+        check_number("--lr", self.lr, above=0)
+        check_number("--shots", self.shots, minimum=1, integer=True)
+        check_number("--validation-fraction", self.validation_fraction, minimum=0, below=1)
+        if not self.heads:
+            raise ConfigError(f"--heads: name at least one of {', '.join(HEADS)}")
+        check_writable(self.heads_path, "--out" if self.out is not None else "--cache")
 
     @property
     def run(self) -> RunLayout:

@@ -56,6 +56,23 @@ def atomic_h5(path: Path) -> Iterator[h5py.File]:
         raise
 
 
+def check_writable(path: Path, option: str) -> None:
+    """Refuse, before any work, a ``path`` that cannot be created: its nearest existing ancestor
+    is a regular file, or a folder this process may not write (nothing is created here)."""
+    path = Path(path)
+    if path.is_dir() and not path.is_file():
+        if not os.access(path, os.W_OK):
+            raise SgcliError(f"{path}: not writable; pass a writable {option}")
+        return
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise SgcliError(f"{path}: {parent} is a file, not a folder; pass another {option}")
+    if not os.access(parent, os.W_OK):
+        raise SgcliError(f"{path}: {parent} is not writable; pass a writable {option}")
+
+
 def atomic_write_text(path: Path, text: str) -> Path:
     """Write ``text`` to ``path`` through ``<path>.tmp`` and a rename.
 

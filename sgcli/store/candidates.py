@@ -125,8 +125,8 @@ class CandidateWriter:
     def finish(self) -> Path:
         return self.table.finish()
 
-    def close(self) -> None:
-        self.table.close()
+    def close(self, flush: bool = True) -> None:
+        self.table.close(flush)
 
 
 class CandidateStore:

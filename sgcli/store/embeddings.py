@@ -100,11 +100,11 @@ class EmbeddingWriter:
     def finish(self) -> tuple[Path, Path]:
         return self.candidates.finish(), self.supports.finish()
 
-    def close(self) -> None:
+    def close(self, flush: bool = True) -> None:
         try:
-            self.candidates.close()
+            self.candidates.close(flush)
         finally:
-            self.supports.close()
+            self.supports.close(flush)
 
 
 class EmbeddingStore:

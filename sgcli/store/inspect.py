@@ -10,7 +10,13 @@ import h5py
 import numpy as np
 
 from sgcli.errors import SgcliError
-from sgcli.store.sources import CONTENT_COLUMN, ROOT_ATTR, STAT_COLUMN, FrameSources, changed_message
+from sgcli.store.sources import (
+    CONTENT_COLUMN,
+    ROOT_ATTR,
+    STAT_COLUMN,
+    FrameSources,
+    changed_message,
+)
 from sgcli.structures import rle as rle_utils
 
 

@@ -244,8 +244,8 @@ class RaggedWriter:
                 self._write_partial_attrs()
                 os.replace(self.path, self.partial / "chunk-000000.h5")
                 self._reopened = True
-            else:
-                self.path.unlink()
+            # else: the old file stays in place until :meth:`finish` replaces it, so a run that
+            # fails before then leaves the cache as it was
         if not self.partial.is_dir():
             try:
                 self.partial.mkdir()
@@ -409,10 +409,21 @@ class RaggedWriter:
                     ds[row : row + n] = src[:]
                 row += n
 
-    def close(self) -> None:
-        """Stop without finishing: flush what is buffered so the next run resumes after it."""
+    def close(self, flush: bool = True) -> None:
+        """Stop without finishing: flush what is buffered (unless ``flush`` is False: it is
+        dropped) so the next run resumes after it.
+
+        A run that wrote nothing leaves no partial folder (a finished file it reopened goes
+        back under its name)."""
         try:
-            self.flush()
+            if flush:
+                self.flush()
+            self._buffer = []
+            if self._reopened and len(self._chunks) == 1:
+                os.replace(self._chunks[0], self.path)
+                self._chunks = []
+            if not self._chunks and self.partial.is_dir():
+                shutil.rmtree(self.partial)
         finally:
             self._lock.release()
 

@@ -24,6 +24,7 @@ from sgcli.datasets.synth.geometry import make_geometry
 from sgcli.datasets.synth.objects import make_instance
 from sgcli.datasets.synth.scenes import compose_scenes
 from sgcli.errors import ConfigError
+from sgcli.store.atomic import check_writable
 from sgcli.structures.progress import Progress
 
 MARKER = "SYNTH.json"
@@ -84,6 +85,17 @@ def _publish(partial: Path, root: Path) -> None:
         partial.rename(root)
 
 
+#: the text of a MAT 5 header (116 bytes): scipy writes the creation time there, which would make
+#: two runs of the same seed differ; a fixed text keeps the dataset byte-identical
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, written by sgcli synth".ljust(116, b" ")
+
+
+def _savemat_fixed_header(path: Path, variables: dict) -> None:
+    scipy.io.savemat(str(path), variables)
+    with open(path, "r+b") as f:
+        f.write(_MAT_HEADER)
+
+
 def _splits(config: SynthConfig, classes: list[ClassDef]) -> dict[str, SplitDef]:
     n_tr = (config.scenes + 1) // 2
     train_scenes = tuple(range(n_tr))
@@ -122,6 +134,7 @@ def generate_synthetic(
     """
     validate(config)
     root = Path(root)
+    check_writable(root, "ROOT")
     classes = make_classes(config)
     scenes = compose_scenes(config, classes)
     partial = _prepare(root)
@@ -173,8 +186,8 @@ def _write(
             write_png(cam / "rgb" / f"{name}.png", frame["rgb"])
             write_png(cam / "depth" / f"{name}.png", frame["depth"])
             write_png(cam / "label" / f"{name}.png", frame["label"])
-            scipy.io.savemat(
-                str(cam / "meta" / f"{name}.mat"),
+            _savemat_fixed_header(
+                cam / "meta" / f"{name}.mat",
                 {
                     "cls_indexes": frame["cls_indexes"],
                     "poses": frame["poses"],

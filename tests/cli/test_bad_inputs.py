@@ -1,0 +1,380 @@
+"""The bad-input corpus (issue 14): inputs a new user gets wrong, over every command.
+
+Each case damages a copy of one finished workspace (a synthetic dataset, its cache through
+``propose``, ``score``, ``train-heads`` and ``evaluate``, a support set and one RGB-D frame
+for ``grasp``), runs one command and asserts what every bad input must give: exit code 2,
+exactly one line on stderr, no traceback, and not one file of the workspace created, changed
+or removed. Then the run the message asks for (the fixed value, the file repaired, or
+``--force``) must work. Commands run in-process through typer's CliRunner.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import scipy.io
+import torch
+from typer.testing import CliRunner
+
+from sgcli.cli import app
+
+runner = CliRunner()
+GN = "graspnet"
+FRAME = "scenes/scene_0000/kinect"
+CANDIDATES = "cache/graspnet-kinect/candidates-classic.h5"
+RUN = "cache/graspnet-kinect/classic+handcrafted"
+EPISODES = f"{RUN}/episodes-train-1shot-s0.h5"
+EMBEDDINGS = f"{RUN}/embeddings.h5"
+SUPPORT_EMB = "cache/graspnet-kinect/supports-handcrafted.h5"
+INDEX = "cache/index/graspnet-kinect.h5"
+HEADS = f"{RUN}/heads-cpu.pt"
+
+
+def invoke(ws: Path, args: list) -> object:
+    return runner.invoke(app, ["--quiet", *[str(a).replace("WS", str(ws)) for a in args]])
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory, one_thread) -> Path:
+    ws = tmp_path_factory.mktemp("ws")
+    common = ["--root", "WS/ds", "--cache", "WS/cache"]
+    steps = [
+        ["synth", "WS/ds", "--scenes", 4, "--frames", 2, "--classes", 8, "--size", "96x72", "--seed", 3],
+        ["propose", GN, *common],
+        ["score", GN, *common, "--split", "train", "-n", 6],
+        ["train-heads", GN, *common, "--epochs", 1, "--validation-fraction", 0],
+        ["evaluate", GN, *common, "--split", "train"],
+        ["support", "add", "mug", f"WS/ds/{FRAME}/rgb/0000.png", "--mask", "WS/mask.png", "--supports-dir", "WS/supports"],
+    ]
+    for args in steps:
+        if args[0] == "support":
+            label = __import__("cv2").imread(str(ws / "ds" / FRAME / "label" / "0000.png"), -1)
+            __import__("cv2").imwrite(str(ws / "mask.png"), ((label == label.max()) * 255).astype(np.uint8))
+        result = invoke(ws, args)
+        assert result.exit_code == 0, (args, result.output)
+    return ws
+
+
+def tree(folder: Path, skip: str | None = None) -> dict[str, str]:
+    """Every file and folder under ``folder`` with a digest of its bytes (but those under ``skip``)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        rel = str(p.relative_to(folder))
+        if skip is not None and rel.startswith(skip):
+            continue
+        out[rel] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
+    return out
+
+
+@dataclass
+class Case:
+    """One bad input: ``damage`` prepares it in the workspace copy, ``bad`` is the command, ``good``
+    the corrected command, ``repair`` what the message asks for before ``good``."""
+
+    id: str
+    kind: str
+    bad: list
+    good: list | None = None  # None: the bad command after ``repair``
+    damage: Callable[[Path], None] | None = None
+    repair: Callable[[Path], None] | None = None
+    needle: str = ""  # a word the one line must hold (the file or option)
+    #: the instance index may be brought up to date first (it re-reads frames whose labels changed)
+    updates_index: bool = False
+
+
+# ---- damage helpers -------------------------------------------------------------------------
+def truncate(rel: str, keep: int = 400):
+    def damage(ws: Path) -> None:
+        path = ws / rel
+        path.write_bytes(path.read_bytes()[:keep])
+
+    return damage
+
+
+def foreign_h5(rel: str):
+    def damage(ws: Path) -> None:
+        (ws / rel).unlink()
+        with h5py.File(ws / rel, "w") as f:
+            f["something"] = np.arange(3)
+
+    return damage
+
+
+def drop_dataset(rel: str, name: str):
+    def damage(ws: Path) -> None:
+        with h5py.File(ws / rel, "a") as f:
+            del f[name]
+
+    return damage
+
+
+def write(rel: str, content: bytes | str):
+    def damage(ws: Path) -> None:
+        path = ws / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(content.encode() if isinstance(content, str) else content)
+
+    return damage
+
+
+def delete(*rels: str):
+    def repair(ws: Path) -> None:
+        for rel in rels:
+            path = ws / rel
+            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+
+    return repair
+
+
+def heads_with(change: Callable[[dict], None], rel: str = "bad.pt"):
+    def damage(ws: Path) -> None:
+        data = torch.load(ws / HEADS, weights_only=True)
+        change(data)
+        torch.save(data, ws / rel)
+
+    return damage
+
+
+def other_architecture(data: dict) -> None:
+    data["preset"]["quality"] = [2, 4]
+
+
+def garbage_preset(data: dict) -> None:
+    data["preset"] = {"name": "cpu", "quality": "wide", "angle": None, "width": 3}
+
+
+def no_bins(data: dict) -> None:
+    del data["bins"]
+
+
+def other_dataset(data: dict) -> None:
+    data["dataset"] = "ocid"
+
+
+def meta_without_keys(ws: Path) -> None:
+    for mat in (ws / "ds" / FRAME / "meta").glob("*.mat"):
+        scipy.io.savemat(str(mat), {"unrelated": np.zeros(2)})
+    (ws / "ds" / FRAME / "camK.npy").write_bytes(b"not a numpy file")
+
+
+def meta_factor(value: float):
+    def damage(ws: Path) -> None:
+        mat = ws / "ds" / FRAME / "meta" / "0000.mat"
+        meta = scipy.io.loadmat(str(mat))
+        scipy.io.savemat(str(mat), {"intrinsic_matrix": meta["intrinsic_matrix"], "factor_depth": np.array([[value]])})
+
+    return damage
+
+
+def nan_rects(ws: Path) -> None:
+    for rect in (ws / "ds" / "scenes").glob("scene_*/kinect/rect/*.npy"):
+        rows = np.load(rect)
+        rows[:, :5] = np.nan
+        rows[::2, 0] = np.inf
+        np.save(rect, rows)
+
+
+def split_with_frames(ws: Path) -> None:
+    splits = json.loads((ws / "ds" / "splits.json").read_text())
+    splits["splits"]["train"]["frames"] = ["scene_0000/kinect/0000"]
+    (ws / "splits.json").write_text(json.dumps(splits))
+
+
+def restore(rel: str):
+    """Repair: copy the file back from the pristine workspace (``PRISTINE`` is set per case)."""
+
+    def repair(ws: Path) -> None:
+        source = PRISTINE[0] / rel
+        target = ws / rel
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+        shutil.copytree(source, target) if source.is_dir() else shutil.copy2(source, target)
+
+    return repair
+
+
+PRISTINE: list[Path] = []
+
+# ---- the commands ---------------------------------------------------------------------------
+C = ["--root", "WS/ds", "--cache", "WS/cache"]
+PROPOSE = ["propose", GN, *C]
+SCORE = ["score", GN, *C, "--split", "train", "-n", 6]
+TRAIN = ["train-heads", GN, *C, "--epochs", 1, "--validation-fraction", 0]
+TRAIN_OUT = ["train-heads", GN, *C, "--epochs", 1, "--validation-fraction", 0, "--out", "WS/new.pt"]
+EVALUATE = ["evaluate", GN, *C, "--split", "train"]
+SHOW = ["show", GN, *C, "--split", "train", "--out", "WS/show.png"]
+GRASP_IN = [
+    "--rgb", f"WS/ds/{FRAME}/rgb/0000.png", "--depth", f"WS/ds/{FRAME}/depth/0000.png",
+    "--intrinsics", f"WS/ds/{FRAME}/meta/0000.mat", "--supports-dir", "WS/supports",
+]  # fmt: skip
+GRASP = ["grasp", *GRASP_IN, "--support", "mug", "--out", "WS/grasp.json"]
+ADD = ["support", "add", "mug", f"WS/ds/{FRAME}/rgb/0001.png", "--mask", "WS/mask.png", "--supports-dir", "WS/supports"]
+VERIFY = ["cache", "verify", f"WS/{CANDIDATES}"]
+
+
+def swap(command: list, option: str, value) -> list:
+    """``command`` with ``option``'s value replaced (or appended)."""
+    out = list(command)
+    if option in out:
+        out[out.index(option) + 1] = value
+    else:
+        out += [option, value]
+    return out
+
+
+def number_cases() -> list[Case]:
+    """Numbers out of range: refused by the requests, readers and pipeline, not by Typer."""
+    table = [
+        ("train-lr-negative", TRAIN, "--lr", -1, "--lr"),
+        ("train-lr-zero", TRAIN, "--lr", 0, "--lr"),
+        ("train-lr-nan", TRAIN, "--lr", "nan", "--lr"),
+        ("train-epochs-negative", TRAIN, "--epochs", -1, "--epochs"),
+        ("train-epochs-zero", TRAIN, "--epochs", 0, "--epochs"),
+        ("train-batch-zero", TRAIN, "--batch-size", 0, "--batch-size"),
+        ("train-validation-above-one", TRAIN, "--validation-fraction", 1.5, "--validation-fraction"),
+        ("train-shots-zero", TRAIN, "--shots", 0, "--shots"),
+        ("propose-limit-negative", PROPOSE, "--limit", -3, "--limit"),
+        ("propose-min-area-negative", PROPOSE, "--min-area", -1, "--min-area"),
+        ("propose-min-inside-above-one", PROPOSE, "--min-inside", 2, "--min-inside"),
+        ("score-min-area-negative", SCORE, "--min-area", -1, "--min-area"),
+        ("score-min-area-one", SCORE, "--min-area", 1, "--min-area"),
+        ("score-shots-zero", SCORE, "--shots", 0, "--shots"),
+        ("score-episodes-negative", SCORE, "-n", -5, "--episodes"),
+        ("score-threshold-above-one", [*SCORE, "--multi-instance"], "--threshold", 2, "--threshold"),
+        ("score-crop-margin-negative", SCORE, "--crop-margin", -0.5, "--crop-margin"),
+        ("evaluate-shots-zero", EVALUATE, "--shots", "0", "--shots"),
+        ("grasp-threshold-above-one", GRASP, "--threshold", 5, "--threshold"),
+        ("grasp-max-opening-zero", GRASP, "--max-opening", 0, "--max-opening"),
+        ("grasp-finger-depth-negative", GRASP, "--finger-depth", -1, "--finger-depth"),
+        ("grasp-depth-factor-zero", GRASP, "--depth-factor", 0, "depth factor"),
+        ("grasp-depth-factor-negative", GRASP, "--depth-factor", -1000, "depth factor"),
+    ]
+    good = {"--threshold": 0.5}  # the commands that need the option get a valid value
+    return [
+        Case(name, "numbers", swap(cmd, opt, value), swap(cmd, opt, good[opt]) if opt in good and "--multi-instance" in cmd else cmd, needle=needle)
+        for name, cmd, opt, value, needle in table
+    ]
+
+
+def cases() -> list[Case]:
+    cache_cases = [
+        Case("score-candidates-truncated", "caches", SCORE, PROPOSE + ["--force"], truncate(CANDIDATES), needle="candidates-classic.h5"),
+        Case("evaluate-candidates-truncated", "caches", EVALUATE, None, truncate(CANDIDATES), restore(CANDIDATES), "candidates-classic.h5"),
+        Case("train-candidates-truncated", "caches", TRAIN, None, truncate(CANDIDATES), restore(CANDIDATES), "candidates-classic.h5"),
+        Case("propose-candidates-truncated", "caches", PROPOSE, PROPOSE + ["--force"], truncate(CANDIDATES), needle="candidates-classic.h5"),
+        Case("score-candidates-foreign", "caches", SCORE, None, foreign_h5(CANDIDATES), restore(CANDIDATES), "not a sgcli.candidates/1"),
+        Case("propose-candidates-foreign", "caches", PROPOSE, PROPOSE + ["--force"], foreign_h5(CANDIDATES), needle="--force"),
+        Case("score-candidates-no-masks", "caches", SCORE, None, drop_dataset(CANDIDATES, "masks/rle"), restore(CANDIDATES), "masks/rle"),
+        Case("verify-candidates-no-masks", "caches", VERIFY, None, drop_dataset(CANDIDATES, "masks/area"), restore(CANDIDATES), "candidates-classic.h5"),
+        Case("verify-candidates-truncated", "caches", VERIFY, None, truncate(CANDIDATES), restore(CANDIDATES), "candidates-classic.h5"),
+        Case("score-index-truncated", "caches", SCORE, None, truncate(INDEX), delete(INDEX), "graspnet-kinect.h5"),
+        Case("evaluate-index-truncated", "caches", EVALUATE, None, truncate(INDEX), delete(INDEX), "graspnet-kinect.h5"),
+        Case("score-index-foreign", "caches", SCORE, None, foreign_h5(INDEX), delete(INDEX), "graspnet-kinect.h5"),
+        Case("evaluate-episodes-truncated", "caches", EVALUATE, SCORE, truncate(EPISODES), needle="episodes-train"),
+        Case("train-episodes-truncated", "caches", TRAIN, None, truncate(EPISODES), restore(EPISODES), "episodes-train"),
+        Case("evaluate-episodes-foreign", "caches", EVALUATE, None, foreign_h5(EPISODES), restore(EPISODES), "episodes-train"),
+        Case("score-embeddings-truncated", "caches", SCORE, SCORE + ["--force"], truncate(EMBEDDINGS), needle="embeddings.h5"),
+        Case("score-support-embeddings-truncated", "caches", SCORE, SCORE + ["--force"], truncate(SUPPORT_EMB), needle="supports-handcrafted.h5"),
+        Case("propose-partial-attrs-corrupt", "caches", PROPOSE, PROPOSE + ["--force"],
+             write(CANDIDATES + ".partial/attrs.json", '{"schema": "sgcli.cand'), needle="attrs.json"),  # fmt: skip
+        Case("propose-partial-chunks-without-attrs", "caches", PROPOSE, PROPOSE + ["--force"],
+             write(CANDIDATES + ".partial/chunk-000001.h5", b"\x89HDF"), needle="attrs.json"),  # fmt: skip
+        Case("evaluate-heads-truncated", "checkpoints", [*EVALUATE, "--heads", f"WS/{HEADS}"], EVALUATE, truncate(HEADS, 300), needle="heads-cpu.pt"),
+        Case("score-partial-is-a-file", "caches", SCORE, None, write(EMBEDDINGS + ".partial", "x"), delete(EMBEDDINGS + ".partial"), "partial"),
+    ]
+    unwritable = [
+        Case("propose-cache-under-file", "places", swap(PROPOSE, "--cache", "WS/afile/cache"), PROPOSE, write("afile", "x"), needle="--cache"),
+        Case("score-cache-under-file", "places", swap(SCORE, "--cache", "WS/afile/cache"), SCORE, write("afile", "x"), needle="afile"),
+        Case("train-out-under-file", "places", [*TRAIN, "--out", "WS/afile/heads.pt"], TRAIN_OUT, write("afile", "x"), needle="--out"),
+        Case("evaluate-out-under-file", "places", [*EVALUATE, "--out", "WS/afile/res"], [*EVALUATE, "--out", "WS/res"], write("afile", "x"), needle="--out"),
+        Case("evaluate-output-under-file", "places", [*EVALUATE, "--output", "WS/afile/res"], [*EVALUATE, "--output", "WS/res"], write("afile", "x"), needle="--out"),
+        Case("evaluate-report-under-file", "places", [*EVALUATE, "--report", "WS/afile/rep"], EVALUATE, write("afile", "x"), needle="--report"),
+        Case("grasp-out-under-file", "places", swap(GRASP, "--out", "WS/afile/g.json"), GRASP, write("afile", "x"), needle="--out"),
+        Case("grasp-overlay-under-file", "places", [*GRASP, "--overlay", "WS/afile/o.png"], [*GRASP, "--overlay", "WS/o.png"], write("afile", "x"), needle="--overlay"),
+        Case("grasp-overlay-not-an-image", "places", [*GRASP, "--overlay", "WS/o.txt"], [*GRASP, "--overlay", "WS/o.png"], needle="--overlay"),
+        Case("support-dir-under-file", "places", swap(ADD, "--supports-dir", "WS/afile/s"), ADD, write("afile", "x"), needle="--supports-dir"),
+        Case("show-out-under-file", "places", swap(SHOW, "--out", "WS/afile/s.png"), SHOW, write("afile", "x"), needle="--out"),
+        Case("show-out-not-an-image", "places", swap(SHOW, "--out", "WS/s.txt"), SHOW, needle="--out"),
+        Case("synth-root-under-file", "places", ["synth", "WS/afile/ds", "--scenes", 2, "--frames", 1, "--size", "64x64"],
+             ["synth", "WS/ds2", "--scenes", 2, "--frames", 1, "--size", "64x64"], write("afile", "x"), needle="afile"),  # fmt: skip
+    ]
+    checkpoints = [
+        Case("evaluate-heads-other-architecture", "checkpoints", [*EVALUATE, "--heads", "WS/bad.pt"], EVALUATE, heads_with(other_architecture), needle="bad.pt"),
+        Case("evaluate-heads-garbage-preset", "checkpoints", [*EVALUATE, "--heads", "WS/bad.pt"], EVALUATE, heads_with(garbage_preset), needle="bad.pt"),
+        Case("evaluate-heads-no-bins", "checkpoints", [*EVALUATE, "--heads", "WS/bad.pt"], EVALUATE, heads_with(no_bins), needle="bins"),
+        Case("evaluate-heads-other-dataset", "checkpoints", [*EVALUATE, "--heads", "WS/bad.pt"], EVALUATE, heads_with(other_dataset), needle="ocid"),
+        Case("grasp-heads-other-architecture", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(other_architecture), needle="bad.pt"),
+        Case("grasp-heads-garbage-preset", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(garbage_preset), needle="bad.pt"),
+        Case("grasp-heads-no-bins", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(no_bins), needle="bins"),
+        Case("grasp-heads-text-file", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, write("bad.pt", "not a checkpoint"), needle="bad.pt"),
+        Case("train-resume-other-architecture", "checkpoints", [*TRAIN, "--out", "WS/bad.pt"], TRAIN_OUT, heads_with(other_architecture), needle="bad.pt"),
+    ]
+    dataset_files = [
+        Case("propose-meta-without-keys-camk-garbage", "dataset", PROPOSE + ["--force"], None, meta_without_keys, restore("ds"), "camK.npy"),
+        Case("propose-factor-depth-zero", "dataset", PROPOSE + ["--force"], None, meta_factor(0.0), restore("ds"), "factor_depth"),
+        Case("propose-factor-depth-nan", "dataset", PROPOSE + ["--force"], None, meta_factor(float("nan")), restore("ds"), "factor_depth"),
+        Case("train-rects-nan-everywhere", "dataset", TRAIN, None, nan_rects, restore("ds"), "grasps", updates_index=True),
+        Case("propose-object-id-list-not-integers", "dataset", PROPOSE, None,
+             write("ds/scenes/scene_0000/object_id_list.txt", "1\nmug\n"), restore("ds"), "object_id_list.txt"),  # fmt: skip
+        Case("score-split-file-with-frames", "dataset", [*SCORE, "--split-file", "WS/splits.json"], SCORE, split_with_frames, needle="frames"),
+        Case("grasp-depth-npy-corrupt", "dataset", swap(GRASP, "--depth", "WS/d.npy"), GRASP, write("d.npy", b"\x93NUMPY garbage"), needle="d.npy"),
+        Case("grasp-intrinsics-json-garbage", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP, write("K.json", "[[1, 2], [3]]"), needle="K.json"),
+        Case("grasp-intrinsics-zero-focal", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP,
+             write("K.json", '{"fx": 0, "fy": 0, "cx": 48, "cy": 36}'), needle="K.json"),  # fmt: skip
+        Case("grasp-rgb-not-an-image", "dataset", swap(GRASP, "--rgb", "WS/x.png"), GRASP, write("x.png", "text"), needle="x.png"),
+        Case("propose-rgb-not-an-image", "dataset", PROPOSE + ["--force"], None, write(f"ds/{FRAME}/rgb/0001.png", "text"), restore("ds"), "0001.png"),
+    ]
+    support_sets = [
+        Case("grasp-support-json-malformed", "supports", GRASP, None, write("supports/mug/support.json", "{not json"), restore("supports"), "support.json"),
+        Case("grasp-support-json-no-pictures", "supports", GRASP, None, write("supports/mug/support.json", '{"name": "mug"}'), restore("supports"), "pictures"),
+        Case("add-support-json-malformed", "supports", ADD, None, write("supports/mug/support.json", "{not json"), restore("supports"), "support.json"),
+        Case("add-support-json-no-pictures", "supports", ADD, None, write("supports/mug/support.json", '{"name": "mug"}'), restore("supports"), "pictures"),
+        Case("grasp-support-pictures-not-a-list", "supports", GRASP, None,
+             write("supports/mug/support.json", '{"pictures": {"image": "000.png"}}'), restore("supports"), "pictures"),  # fmt: skip
+        Case("grasp-support-mask-missing", "supports", swap(GRASP, "--support", f"WS/ds/{FRAME}/rgb/0000.png:WS/none.png"), GRASP, needle="none.png"),
+        Case("add-mask-empty-file", "supports", swap(ADD, "--mask", "WS/small.png"), ADD, write("small.png", b""), needle="small.png"),
+    ]
+    return cache_cases + unwritable + checkpoints + dataset_files + support_sets + number_cases()
+
+
+CASES = cases()
+KINDS = sorted({c.kind for c in CASES})
+
+
+def test_the_corpus_covers_every_kind_and_command():
+    assert len(CASES) >= 60 and len({c.id for c in CASES}) == len(CASES)
+    assert KINDS == ["caches", "checkpoints", "dataset", "numbers", "places", "supports"]
+    commands = {c.bad[0] if c.bad[0] not in ("support", "cache") else " ".join(c.bad[:2]) for c in CASES}
+    assert commands == {"synth", "propose", "score", "train-heads", "evaluate", "show", "grasp", "support add", "cache verify"}
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_input(workspace, tmp_path, case):
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws, symlinks=True)
+    PRISTINE[:] = [workspace]
+    if case.damage is not None:
+        case.damage(ws)
+    skip = "cache/index" if case.updates_index else None
+    before = tree(ws, skip)
+    result = invoke(ws, case.bad)
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2, (result.exit_code, result.output, repr(result.exception))
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    assert "Traceback" not in result.output
+    assert case.needle in lines[0], lines[0]
+    assert tree(ws, skip) == before  # nothing created, changed or removed
+    if case.repair is not None:
+        case.repair(ws)
+    good = invoke(ws, case.good or case.bad)
+    assert good.exit_code == 0, (good.output, repr(good.exception))
