@@ -88,6 +88,8 @@ def add_support(
     folder = Path(base) / name
     index_path = folder / "support.json"
     index = read_index(index_path) if index_path.is_file() else {"name": name, "pictures": []}
+    if any(_same_picture(folder, p, rgb, target) for p in index["pictures"]):
+        return folder  # already there (a rerun after a kill after its commit adds nothing)
     check_writable(folder, "--supports-dir")
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -101,6 +103,16 @@ def add_support(
     tmp.write_text(json.dumps(index, indent=2))
     os.replace(tmp, index_path)
     return folder
+
+
+def _same_picture(folder: Path, entry: dict, rgb: np.ndarray, mask: np.ndarray) -> bool:
+    """Whether a set's picture is this image with this mask."""
+    try:
+        return np.array_equal(read_rgb(folder / entry["image"]), rgb) and np.array_equal(
+            read_mask(folder / entry["mask"]), mask
+        )
+    except DataError:
+        return False
 
 
 def read_index(path: Path) -> dict:
