@@ -11,6 +11,7 @@ import warnings
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from typer.core import TyperGroup
 
 from sgcli import __version__
@@ -52,9 +53,18 @@ class _Group(TyperGroup):
             if state.debug:
                 raise
             err_console.print(
-                f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True
+                f"[bold red]error:[/] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True
             )
             raise typer.Exit(exc.exit_code) from None
+        except MemoryError:
+            if state.debug:
+                raise
+            err_console.print(
+                "[bold red]error:[/] out of memory; ask for less at once (fewer episodes with -n, a "
+                "smaller --batch-size) or run on a machine with more memory",
+                markup=True, highlight=False, soft_wrap=True,
+            )  # fmt: skip
+            raise typer.Exit(2) from None
 
 
 app = typer.Typer(

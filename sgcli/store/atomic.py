@@ -50,10 +50,23 @@ def atomic_h5(path: Path) -> Iterator[h5py.File]:
         yield handle
         handle.close()
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk, a lost mount: one line, not HDF5's chained errors
+        _close_quietly(handle)
+        tmp.unlink(missing_ok=True)
+        raise SgcliError(
+            f"{path}: cannot write it ({' '.join(str(exc).split())[:160]}); free disk space or pass another --cache"
+        ) from None
     except BaseException:
-        handle.close()
+        _close_quietly(handle)
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _close_quietly(handle: h5py.File) -> None:
+    try:
+        handle.close()
+    except Exception:  # closing a file whose writes failed can fail again; the error above says why
+        pass
 
 
 def check_writable(path: Path, option: str) -> None:

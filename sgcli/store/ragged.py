@@ -210,16 +210,21 @@ class RaggedWriter:
         if self.partial.exists() and not self.partial.is_dir():
             raise SgcliError(f"{self.partial}: in the way of the cache's partial folder; delete it")
         if self.partial.is_dir():
-            stored = None if force else self._stored_partial_attrs()
-            if stored is None and not force and not any(self.partial.glob("chunk-*.h5")):
-                shutil.rmtree(self.partial)  # nothing was written into it
-            elif stored is None and not force:
+            try:
+                stored = self._stored_partial_attrs()
+            except SgcliError:
+                if not force:
+                    raise
+                stored = None
+            if stored is None and (force or not any(self.partial.glob("chunk-*.h5"))):
+                shutil.rmtree(self.partial)  # nothing was written into it, or --force
+            elif stored is None:
                 raise SgcliError(
                     f"{self.partial}: chunks without their {ATTRS_FILE}; delete the folder (its frames "
                     "are redone) or pass --force"
                 )
-            elif force or not self._refuse_other_config(stored, self.partial, force):
-                shutil.rmtree(self.partial)
+            elif not self._refuse_other_config(stored, self.partial, force):
+                shutil.rmtree(self.partial)  # another configuration, with --force
         if self.path.exists():
             try:
                 with h5py.File(self.path, "r") as f:

@@ -378,3 +378,26 @@ def test_bad_input(workspace, tmp_path, case):
         case.repair(ws)
     good = invoke(ws, case.good or case.bad)
     assert good.exit_code == 0, (good.output, repr(good.exception))
+
+
+def test_propose_resumes_over_a_truncated_chunk_in_one_line(workspace, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws, symlinks=True)
+    final = ws / CANDIDATES
+    partial = final.with_name(final.name + ".partial")
+    partial.mkdir()
+    with h5py.File(final, "r") as f:
+        attrs = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.attrs.items() if k != "complete"}
+    (partial / "attrs.json").write_text(json.dumps({k: bool(v) if isinstance(v, np.bool_) else v for k, v in attrs.items()}))
+    shutil.copy(final, partial / "chunk-000001.h5")
+    (partial / "chunk-000002.h5").write_bytes(final.read_bytes()[:500])  # cut short
+    final.unlink()
+    result = invoke(ws, PROPOSE)
+    assert result.exit_code == 0, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning: ") and "chunk-000002.h5" in lines[0], lines
+    assert "discarded, its frames are redone" in lines[0]
+    assert not partial.exists()
+    with h5py.File(final, "r") as a, h5py.File(workspace / CANDIDATES, "r") as b:
+        assert list(a["frames/key"][:]) == list(b["frames/key"][:])
+        np.testing.assert_array_equal(a["masks/area"][:], b["masks/area"][:])
