@@ -229,20 +229,22 @@ class RaggedWriter:
             try:
                 with h5py.File(self.path, "r") as f:
                     same = self._refuse_other_config(dict(f.attrs), self.path, force)
-                    if same and self.sources is not None and STAT_COLUMN in f and CONTENT_COLUMN in f:
-                        keys = [k.decode() if isinstance(k, bytes) else k for k in f["frames/key"][:]]
-                        stored_root = str(f.attrs.get(ROOT_ATTR, ""))
-                        same = not self._changed(keys, f[STAT_COLUMN][:], f[CONTENT_COLUMN][:], stored_root, force)
+                    stored_root = str(f.attrs.get(ROOT_ATTR, ""))
             except OSError as exc:
                 if not force:
                     raise SgcliError(
                         f"{self.path}: not a readable HDF5 file ({exc}); delete it or pass --force to rebuild it"
                     ) from None
                 same = False
-            if same and not force:
-                _, why = self._read_chunk(self.path, [], [])
-                if why:
+            if same:
+                stat, content = [], []
+                keys, why = self._read_chunk(self.path, stat, content)
+                if why and not force:
                     raise SgcliError(f"{self.path}: {why}; delete it or pass --force to rebuild it")
+                if why:
+                    same = False
+                elif self.sources is not None and keys:
+                    same = not self._changed(keys, stat, content, stored_root, force)
             if same and not self.partial.is_dir():
                 # Adding frames to a finished file: it becomes the first chunk again.
                 self.partial.mkdir()
