@@ -75,15 +75,15 @@ def check_writable(path: Path, option: str) -> None:
     path = Path(path)
     if path.is_dir() and not path.is_file():
         if not os.access(path, os.W_OK):
-            raise SgcliError(f"{path}: not writable; pass a writable {option}")
+            raise SgcliError(f"{path}: cannot write here, the folder is not writable; pass a writable {option}")
         return
     parent = path.parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():
-        raise SgcliError(f"{path}: {parent} is a file, not a folder; pass another {option}")
+        raise SgcliError(f"{path}: cannot write it, {parent} is a file, not a folder; pass another {option}")
     if not os.access(parent, os.W_OK):
-        raise SgcliError(f"{path}: {parent} is not writable; pass a writable {option}")
+        raise SgcliError(f"{path}: cannot write it, {parent} is not writable; pass a writable {option}")
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
