@@ -10,15 +10,28 @@ from __future__ import annotations
 import ast
 import difflib
 import importlib
+import warnings
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from typer.core import TyperCommand, TyperGroup
 
 from sgcli import __version__
 from sgcli.cli._console import err_console, state
-from sgcli.errors import SgcliError
+from sgcli.errors import SgcliError, SgcliWarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """The library's warnings (``sgcli.errors.warn``) as one line on stderr."""
+    if issubclass(category, SgcliWarning):
+        err_console.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+_default_showwarning = warnings.showwarning
 
 #: the commands in the order ``--help`` lists them: name -> (module in sgcli.cli, attribute),
 #: the attribute a command function or a ``typer.Typer`` of subcommands. A command's module
@@ -46,14 +59,26 @@ class _Group(TyperGroup):
 
     def invoke(self, ctx):  # noqa: D401 - click hook
         try:
-            return super().invoke(ctx)
+            with warnings.catch_warnings():
+                warnings.simplefilter("always", SgcliWarning)
+                warnings.showwarning = _show_warning
+                return super().invoke(ctx)
         except SgcliError as exc:
             if state.debug:
                 raise
             err_console.print(
-                f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True
+                f"[bold red]error:[/] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True
             )
             raise typer.Exit(exc.exit_code) from None
+        except MemoryError:
+            if state.debug:
+                raise
+            err_console.print(
+                "[bold red]error:[/] out of memory; ask for less at once (fewer episodes with -n, a "
+                "smaller --batch-size) or run on a machine with more memory",
+                markup=True, highlight=False, soft_wrap=True,
+            )  # fmt: skip
+            raise typer.Exit(2) from None
 
     def list_commands(self, ctx) -> list[str]:
         return [*COMMANDS, *(n for n in self.commands if n not in COMMANDS)]

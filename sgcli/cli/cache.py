@@ -13,8 +13,9 @@ from rich.text import Text
 
 from sgcli.cli._console import console
 from sgcli.cli.options import DEFAULT_CACHE, CacheOpt, DebugOpt, QuietOpt
+from sgcli.datasets.registry import recorded_sources
 from sgcli.errors import SgcliError
-from sgcli.store.inspect import list_caches, verify_cache
+from sgcli.store.inspect import candidate_attrs, list_caches, verify_cache
 from sgcli.store.shards import find_shard_sets
 
 app = typer.Typer(help="List and verify cache files.", no_args_is_help=True)
@@ -94,7 +95,7 @@ def verify(
         epochs = ", ".join(f"{h} {n} epochs" for h, n in checkpoint.epochs.items())
         console.print(f"[green]ok[/] {path} (heads checkpoint, preset {checkpoint.preset.name}: {epochs})", highlight=False)
         return
-    check = verify_cache(path)
+    check = verify_cache(path, recorded_sources(candidate_attrs(path)))
     if not check.ok:
         for p in check.problems:
             console.print("[red]x[/] ", end="")

@@ -33,6 +33,7 @@ from sgcli.geometry.matching import IOU_MODES
 from sgcli.report import write_report
 from sgcli.report.tables import terminal_tables
 from sgcli.stages.evaluate import MIOU_CLASSES, SKIPPED_PAIRS, EvaluateRequest, run_evaluate
+from sgcli.store.atomic import check_writable
 
 
 def evaluate(
@@ -69,6 +70,8 @@ def evaluate(
         reader, cache, split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
         heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes, skipped_pairs,
     )  # fmt: skip
+    if report is not None:
+        check_writable(report, "--report")
     if heads is not None:
         warn_collapsed(heads)
     with progress_bar("evaluate") as progress:

@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, skipped_pairs
 from sgcli.datasets.index import build_index
-from sgcli.errors import ConfigError
+from sgcli.errors import ConfigError, check_number
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
@@ -41,10 +41,10 @@ from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator
 from sgcli.report.tables import markdown_report, mean_over_folds, run_name
-from sgcli.store.atomic import atomic_write_text
+from sgcli.store.atomic import atomic_write_text, check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import read_episodes
+from sgcli.store.episodes import check_episodes_sources, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -78,6 +78,20 @@ class EvaluateRequest:
     miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
     # pairs the enumeration skipped for a grasp-less instance: COCO misses (GSMR-CNN) or left out
     skipped_pairs: str = "miss"
+
+    def __post_init__(self) -> None:
+        for k in self.shots:
+            check_number("--shots", k, minimum=1, integer=True)
+        check_number("--finetune-steps", self.finetune_steps, minimum=0, integer=True)
+        if self.out is not None:
+            check_writable(self.out, "--out")
+        if self.heads is not None:
+            trained_on = HeadsCheckpoint.load(self.heads).dataset
+            if trained_on and trained_on != self.dataset.name:
+                raise ConfigError(
+                    f"{self.heads}: heads trained on {trained_on}, not {self.dataset.name}; pass heads "
+                    f"trained on {self.dataset.name} (`sgcli train-heads {self.dataset.name}`)"
+                )
 
     @property
     def run(self) -> RunLayout:
@@ -298,7 +312,8 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
     heads = HeadsCheckpoint.load(request.heads) if request.heads is not None else None
     runs = []
-    with open_candidates(run.candidates) as candidates:
+    keys = sorted({r.key for fold in request.folds for r in dataset.frame_refs(request.split, fold)})
+    with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         embeddings = None
         for fold in request.folds:
             index = build_index(dataset, dataset.frame_refs(request.split, fold), request.cache)
@@ -307,8 +322,12 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                 episodes_path = run.episodes(key.episodes)
                 results = read_episodes(episodes_path)
                 _check_labels(dataset, results.attrs, episodes_path)
+                check_episodes_sources(episodes_path, results, candidates.table)
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
-                    embeddings = EmbeddingStore(run.embeddings, run.support_embeddings)
+                    embeddings = EmbeddingStore(
+                        run.embeddings, run.support_embeddings, dataset.sources(IMAGE_FILES),
+                        dataset.sources(SUPPORT_FILES),
+                    )  # fmt: skip
                 skipped = _skipped(dataset, request.split, fold, index, results.attrs)
                 metrics, rows = evaluate_run(
                     dataset, results, candidates, heads,

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, split_episodes
 from sgcli.datasets.index import build_index
-from sgcli.errors import ConfigError, DataError, SgcliError
+from sgcli.errors import ConfigError, DataError, SgcliError, check_number
 from sgcli.fewshot.base import Embedder, l2_normalise
 from sgcli.fewshot.calibrate import Calibration, best_similarity, calibrate
 from sgcli.fewshot.crops import CropConfig, masked_crops
@@ -31,7 +31,7 @@ from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.ranking import TOP_K, prototype, rank
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
-from sgcli.store.episodes import write_episodes
+from sgcli.store.episodes import episodes_sources, write_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -57,6 +57,16 @@ class ScoreRequest:
     threshold: float | None = None  # multi-instance: keep every candidate at or above it
     force: bool = False
     finetune: FinetuneConfig = FinetuneConfig(steps=0)
+
+    def __post_init__(self) -> None:
+        check_number("--shots", self.shots, minimum=1, integer=True)
+        check_number("--episodes", self.episodes, minimum=1, integer=True)
+        check_number("--min-area", self.min_area, minimum=0, below=1)
+        check_number("--threshold", self.threshold, minimum=-1, maximum=1)  # a cosine similarity
+        check_number("--crop-margin", self.crop_config.margin, minimum=0)
+        check_number("--finetune-steps", self.finetune.steps, minimum=0, integer=True)
+        if self.finetune.steps:
+            check_number("--finetune-lr", self.finetune.lr, above=0)
 
     @property
     def run(self) -> RunLayout:
@@ -113,6 +123,8 @@ def embed_split(
         {**base_config, "candidates_hash": candidates.attrs.get("config_hash")},
         base_config,
         force,
+        sources=dataset.sources(IMAGE_FILES),
+        support_sources=dataset.sources(SUPPORT_FILES),
     )
     frames = crops = 0
     try:
@@ -141,8 +153,8 @@ def embed_split(
                 crops += len(masks)
                 if progress is not None:
                     progress(frames, todo)
-    except BaseException:
-        writer.close()
+    except BaseException as exc:
+        writer.close(flush=not isinstance(exc, SgcliError))  # as in propose: a bad input keeps no buffer
         raise
     writer.finish()
     return frames, crops
@@ -166,7 +178,7 @@ def cached_features(embeddings: EmbeddingStore):
             supports = np.stack([embeddings.support(s.key, s.instance_id) for s in episode.supports])
             return supports, embeddings.candidates_of(episode.query)
         except KeyError as exc:
-            raise SgcliError(f"{exc.args[0]}: not in the embedding cache; rerun `sgcli score` without --limit") from None
+            raise SgcliError(f"{exc.args[0]}: not in the embedding cache; rerun `sgcli score` on this split (with --force if the cache is stale)") from None
 
     return features
 
@@ -241,9 +253,9 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
         raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {embedder.name}")
     key = request.key  # validates the names before any work
     paths = request.run
-    with open_candidates(paths.candidates) as candidates:
+    keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
+    with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         episodes = request.sample()
-        keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
         missing = [k for k in {e.query for e in episodes} if k not in candidates.table.position]
         if missing:
             raise DataError(
@@ -257,7 +269,9 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
         )
         embed_seconds = time.perf_counter() - start
         start = time.perf_counter()
-        embeddings = EmbeddingStore(paths.embeddings, paths.support_embeddings)
+        embeddings = EmbeddingStore(
+            paths.embeddings, paths.support_embeddings, dataset.sources(IMAGE_FILES), dataset.sources(SUPPORT_FILES)
+        )
         if finetune.steps > 0:
             features_of = finetuned_features(
                 dataset, candidates, embedder, request.crop_config, finetune, request.seed
@@ -283,6 +297,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
             "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
             "finetune": json.dumps(finetune.to_json()),
             "labels": json.dumps(dataset.labels_config(), sort_keys=True),
+            "sources": episodes_sources(results.episodes, candidates.table),
         }
     path = paths.episodes(key)
     write_episodes(path, results)
@@ -293,7 +308,8 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
 def run_calibration(request: ScoreRequest, progress: Progress | None = None) -> Calibration:
     """Pick the multi-instance threshold on episodes of the request's split (``sgcli.fewshot.calibrate``)."""
     dataset, paths = request.dataset, request.run
-    with open_candidates(paths.candidates) as candidates:
+    keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
+    with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         positives = request.sample()
         refs = [r for r in dataset.frame_refs(request.split, request.fold) if r.key in candidates.table.position]
         embed_split(

@@ -50,10 +50,40 @@ def atomic_h5(path: Path) -> Iterator[h5py.File]:
         yield handle
         handle.close()
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk, a lost mount: one line, not HDF5's chained errors
+        _close_quietly(handle)
+        tmp.unlink(missing_ok=True)
+        raise SgcliError(
+            f"{path}: cannot write it ({' '.join(str(exc).split())[:160]}); free disk space or pass another --cache"
+        ) from None
     except BaseException:
-        handle.close()
+        _close_quietly(handle)
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _close_quietly(handle: h5py.File) -> None:
+    try:
+        handle.close()
+    except Exception:  # closing a file whose writes failed can fail again; the error above says why
+        pass
+
+
+def check_writable(path: Path, option: str) -> None:
+    """Refuse, before any work, a ``path`` that cannot be created: its nearest existing ancestor
+    is a regular file, or a folder this process may not write (nothing is created here)."""
+    path = Path(path)
+    if path.is_dir() and not path.is_file():
+        if not os.access(path, os.W_OK):
+            raise SgcliError(f"{path}: cannot write here, the folder is not writable; pass a writable {option}")
+        return
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise SgcliError(f"{path}: cannot write it, {parent} is a file, not a folder; pass another {option}")
+    if not os.access(parent, os.W_OK):
+        raise SgcliError(f"{path}: cannot write it, {parent} is not writable; pass a writable {option}")
 
 
 def atomic_write_text(path: Path, text: str) -> Path:

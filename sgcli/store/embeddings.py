@@ -12,6 +12,10 @@ Two ragged tables (``sgcli.store.ragged``) written side by side by ``score``:
   independent of the segmentator. The norm is kept because PMF's prototype
   averages raw features (``sgcli.fewshot.ranking.prototype``).
 
+Both record, per frame, the fingerprints of the frame's input files
+(``sgcli.store.sources``), so embeddings of frames that changed since are
+refused rather than mixed.
+
 Embeddings depend only on the frame, never on the episode: every episode
 set, shot count and seed reuses them (a matrix product per episode).
 """
@@ -26,6 +30,7 @@ import numpy as np
 from sgcli import __version__
 from sgcli.store.config_hash import canonical_json, config_hash
 from sgcli.store.ragged import Column, RaggedTable, RaggedWriter, table_files
+from sgcli.store.sources import FrameSources
 
 CANDIDATE_SCHEMA = "sgcli.embeddings/1"
 SUPPORT_SCHEMA = "sgcli.supports/2"  # /2: the raw norm of each feature
@@ -55,12 +60,15 @@ class EmbeddingWriter:
         candidate_config: dict,
         support_config: dict,
         force: bool = False,
+        sources: FrameSources | None = None,
+        support_sources: FrameSources | None = None,
     ) -> None:
         self.candidates = RaggedWriter(
             candidate_path,
             [Column("embedding", np.float16, (dim,))],
             _attrs(CANDIDATE_SCHEMA, dataset, embedder, candidate_config),
             force,
+            sources=sources,
         )
         try:
             self.supports = RaggedWriter(
@@ -72,6 +80,7 @@ class EmbeddingWriter:
                 ],
                 _attrs(SUPPORT_SCHEMA, dataset, embedder, support_config),
                 force,
+                sources=support_sources,
             )
         except BaseException:
             self.candidates.close()
@@ -103,23 +112,35 @@ class EmbeddingWriter:
     def finish(self) -> tuple[Path, Path]:
         return self.candidates.finish(), self.supports.finish()
 
-    def close(self) -> None:
+    def close(self, flush: bool = True) -> None:
         try:
-            self.candidates.close()
+            self.candidates.close(flush)
         finally:
-            self.supports.close()
+            self.supports.close(flush)
 
 
 class EmbeddingStore:
     """Candidate and support embeddings read into memory for ranking."""
 
-    def __init__(self, candidate_path: Path, support_path: Path) -> None:
-        with RaggedTable(table_files(candidate_path, "sgcli score")) as table:
+    def __init__(
+        self,
+        candidate_path: Path,
+        support_path: Path,
+        sources: FrameSources | None = None,
+        support_sources: FrameSources | None = None,
+    ) -> None:
+        """Read both tables; with the sources, refuse frames computed from files that changed since."""
+        fix = "rerun `sgcli score` with --force"
+        with RaggedTable(table_files(candidate_path, "sgcli score"), CANDIDATE_SCHEMA, ("embedding",)) as table:
+            if sources is not None:
+                table.check_sources(table.keys, sources, fix)
             self.candidate_attrs = table.attrs
             self.candidate_keys = table.keys
             self.candidate_start = table.start
             self.candidate_embedding = table.read("embedding").astype(np.float32)
-        with RaggedTable(table_files(support_path, "sgcli score")) as table:
+        with RaggedTable(table_files(support_path, "sgcli score"), SUPPORT_SCHEMA, ("instance_id", "embedding", "norm")) as table:
+            if support_sources is not None:
+                table.check_sources(table.keys, support_sources, fix)
             self.support_attrs = table.attrs
             ids = table.read("instance_id")
             embedding = table.read("embedding").astype(np.float32) * table.read("norm")[:, None]
