@@ -11,6 +11,13 @@ DEMO_DIR ?= demo
 DEMO_ROOT := $(DEMO_DIR)/graspnet
 DEMO := --root $(DEMO_ROOT) --cache $(DEMO_DIR)/cache
 DEMO_EPISODES ?= 100
+# 16 classes: 8 train, 4 similar, 4 novel, two per 10i fold; half of the scenes are training scenes
+DEMO_SCENES ?= 16
+DEMO_FRAMES ?= 6
+DEMO_CLASSES ?= 16
+DEMO_TRAIN_EPISODES ?= 300
+DEMO_EPOCHS ?= 10
+DEMO_HEADS := $(DEMO_DIR)/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt
 
 # The real datasets and checkpoints (never downloaded by sgcli).
 CACHE ?= cache
@@ -50,17 +57,17 @@ lint: $(STAMP)
 # The pipeline on the synthetic default: synth -> propose classic -> score handcrafted (1 and 5
 # shots) -> train-heads cpu -> evaluate. Every stage is cached: a second run skips the work done.
 demo: $(STAMP)
-	$(SGCLI) synth $(DEMO_ROOT) --scenes 8 --frames 4 --classes 8 --size 320x240 --seed 0
+	$(SGCLI) synth $(DEMO_ROOT) --scenes $(DEMO_SCENES) --frames $(DEMO_FRAMES) --classes $(DEMO_CLASSES) --size 320x240 --seed 0
 	$(SGCLI) propose graspnet $(DEMO)
-	$(SGCLI) score graspnet $(DEMO) --split train --shots 1 --episodes 120
+	$(SGCLI) score graspnet $(DEMO) --split train --shots 1 --episodes $(DEMO_TRAIN_EPISODES)
 	for k in 1 5; do \
 	  for f in 0 1 2 3; do $(SGCLI) score graspnet $(DEMO) --split 10i --fold $$f --shots $$k --episodes $(DEMO_EPISODES) || exit 1; done; \
 	  for s in similar novel; do $(SGCLI) score graspnet $(DEMO) --split $$s --shots $$k --episodes $(DEMO_EPISODES) || exit 1; done; \
 	done
-	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs 10
+	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs $(DEMO_EPOCHS) $(DEMO_HEADS_OPTIONS)
 	$(SGCLI) evaluate graspnet $(DEMO) --split 10i --fold all --shots 1,5
 	for s in similar novel; do \
-	  $(SGCLI) evaluate graspnet $(DEMO) --split $$s --shots 1,5 --heads $(DEMO_DIR)/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt || exit 1; \
+	  $(SGCLI) evaluate graspnet $(DEMO) --split $$s --shots 1,5 --heads $(DEMO_HEADS) || exit 1; \
 	done
 
 check-graspnet:

@@ -22,8 +22,10 @@ from sgcli.cli.options import (
     SplitFileOpt,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
-from sgcli.grasp.heads import HEADS, PRESETS
-from sgcli.grasp.train import HEATMAP_SOURCES, KEEP, LOSS_REGIONS
+from sgcli.grasp.bins import WIDTH_CLASSES
+from sgcli.grasp.heads import HEADS, PRESETS, UPSAMPLE
+from sgcli.grasp.targets import MAPS, PATCHES, SELECTIONS
+from sgcli.grasp.train import AUGMENTATIONS, HEATMAP_SOURCES, KEEP, LOSS_REGIONS
 from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
 
 
@@ -44,6 +46,12 @@ def train_heads_command(
     loss_region: Annotated[str, typer.Option(help=f"Where the angle and width losses count: {' or '.join(LOSS_REGIONS)} (all: FSG-Net's, every pixel with class weights; graspable: only where the decoder reads them).")] = "all",
     keep: Annotated[str, typer.Option(help=f"Whose weights each head keeps: {' or '.join(KEEP)} (best: the best epoch on the held-out frames).")] = "last",
     validation_fraction: Annotated[float, typer.Option(help="Share of the split's frames held out for the per-epoch figures and the best epoch.")] = 0.1,
+    width_classes: Annotated[str, typer.Option(help=f"Width classes: {' or '.join(WIDTH_CLASSES)} (fsg: FSG-Net's, class 0 = background and [0, 10); sgcli: class 0 = background only).")] = "fsg",
+    patch: Annotated[str, typer.Option(help=f"Target patch of a grasp: {' or '.join(PATCHES)} (fsg: opening/6 x jaw/2; sgcli: opening/3 x jaw/2).")] = "fsg",
+    grasp_maps: Annotated[str, typer.Option(help=f"Angle and width maps from the grasps of: {' or '.join(MAPS)} (all: every object's, FSG-Net's).")] = "all",
+    selection: Annotated[str, typer.Option(help=f"Grasps drawn per object: {' or '.join(SELECTIONS)} (stride: FSG-Net's score filter and stride subsample of 300; top: the 300 best).")] = "stride",
+    augment: Annotated[str, typer.Option(help=f"Augmentation: {', '.join(AUGMENTATIONS)} (fsg: zoom 1-1.35 and rotation +-5 degrees; flip: flips and translation; rotate: flips, zoom and any rotation).")] = "fsg",
+    upsample: Annotated[str | None, typer.Option(help=f"Decoder upsampling: {' or '.join(UPSAMPLE)} (default: the preset's, bilinear as FSG-Net).")] = None,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
@@ -59,14 +67,12 @@ def train_heads_command(
     request = TrainHeadsRequest(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
         embedder, out, batch_size, lr, device, loss_region, validation_fraction, keep,
+        width_classes, patch, grasp_maps, selection, augment, upsample,
     )  # fmt: skip
     with progress_bar("train") as bar:
-        # One bar over every head and epoch (a resumed run starts part-way along it).
-        head_index = {h: i for i, h in enumerate(chosen)}
-
+        # One bar over the epochs (each batch trains every head; a resumed run starts part-way).
         def progress(head, epoch, step, steps, loss):
-            done = (head_index[head] * epochs + epoch) * steps + step
-            bar(done, len(chosen) * epochs * steps, f"{head} epoch {epoch + 1}/{epochs} loss {loss:.4f}")
+            bar(epoch * steps + step, epochs * steps, f"epoch {epoch + 1}/{epochs} {head} loss {loss:.4f}")
 
         def epoch_report(head, epoch, figures, collapse):
             shown = ", ".join(f"{k} {v:.3f}" for k, v in figures.items())

@@ -42,6 +42,10 @@ class HeadsCheckpoint:
     #: head -> why its output does not vary over the frame (a collapsed head), if it does not
     collapsed: dict[str, str] = field(default_factory=dict)
     loss_region: str = "all"  # where the angle and width losses count (``sgcli.grasp.train``)
+    #: how grasps became target maps (``sgcli.grasp.targets.TargetRules.to_json``), and the
+    #: augmentation; checkpoints written before these options read as the rules of then
+    targets: dict = field(default_factory=lambda: {"patch": "sgcli", "maps": "target", "selection": "top"})
+    augmentation: str = "flip"
 
     def n_classes(self, head: str) -> int:
         return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
@@ -73,6 +77,8 @@ class HeadsCheckpoint:
                 "last_state": self.last_state,
                 "collapsed": self.collapsed,
                 "loss_region": self.loss_region,
+                "targets": self.targets,
+                "augmentation": self.augmentation,
             },
             tmp,
         )
@@ -89,10 +95,11 @@ class HeadsCheckpoint:
             raise SgcliError(f"{path}: not a readable heads checkpoint ({str(exc).splitlines()[0][:120]})") from None
         if not isinstance(data, dict) or data.get("schema") != SCHEMA:
             raise SgcliError(f"{path}: not an sgcli heads checkpoint (no {SCHEMA} schema); train one with `sgcli train-heads`")
-        preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+        # Checkpoints written before an option existed hold the rule they were trained with.
+        preset = HeadsPreset(**{"upsample": "transposed", **{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()}})
         return cls(
             preset,
-            Bins(**data["bins"]),
+            Bins(**{"width_classes": "sgcli", **data["bins"]}),
             data["dataset"],
             data["heatmap"],
             data["state"],
@@ -104,6 +111,8 @@ class HeadsCheckpoint:
             data.get("last_state", {}),
             data.get("collapsed", {}),
             data.get("loss_region", "all"),
+            data.get("targets", {"patch": "sgcli", "maps": "target", "selection": "top"}),
+            data.get("augmentation", "flip"),
         )
 
     def warning(self) -> str | None:

@@ -12,6 +12,8 @@ Presets fix the channel widths of each head and the grid's long side:
 - ``paper``: quality [4, 8, 16, 32] (the paper's), angle [32 .. 512] and width
   [16 .. 256] (FSG-Net's), long side 640 (half of a GraspNet frame; FSG-Net
   trains on 721x721 full-resolution crops, far beyond a CPU);
+Both upsample bilinearly in the decoder (FSG-Net's ``Up``; ``upsample``).
+
 - ``cpu``: quality [4, 8, 16, 32], angle and width [8, 16, 32, 64], long side
   160, small enough to train the demo on 2 CPU cores in minutes; its quality
   loss weighs the graspable class 4x (an assumption for short training, see
@@ -20,7 +22,7 @@ Presets fix the channel widths of each head and the grid's long side:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import torch
 from torch import nn
@@ -40,6 +42,9 @@ class HeadsPreset:
     lr: float
     batch_size: int
     quality_foreground_weight: float = 1.0  # CE weight of the graspable class (paper: plain CE)
+    #: how the decoder doubles its resolution: ``bilinear`` (FSG-Net's ``Up``) or ``transposed``
+    #: (a 2x2 transposed convolution, sgcli before issue 11; checkpoints of then read as it)
+    upsample: str = "bilinear"
 
     def widths(self, head: str) -> tuple[int, ...]:
         return getattr(self, head)
@@ -56,10 +61,16 @@ PRESETS = {
 }
 
 
-def get_preset(name: str) -> HeadsPreset:
+UPSAMPLE = ("bilinear", "transposed")
+
+
+def get_preset(name: str, upsample: str | None = None) -> HeadsPreset:
+    """A preset by name; ``upsample`` replaces its decoder's upsampling when given."""
     if name not in PRESETS:
         raise ConfigError(f"unknown --preset {name!r}; choose one of {', '.join(PRESETS)}")
-    return PRESETS[name]
+    if upsample is not None and upsample not in UPSAMPLE:
+        raise ConfigError(f"unknown --upsample {upsample!r}; choose {' or '.join(UPSAMPLE)}")
+    return PRESETS[name] if upsample is None else replace(PRESETS[name], upsample=upsample)
 
 
 class _DoubleConv(nn.Sequential):
@@ -84,7 +95,9 @@ class UNet(nn.Module):
             be multiples of ``2 ** (len(widths) - 1)``.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, widths: tuple[int, ...]) -> None:
+    def __init__(
+        self, in_channels: int, out_channels: int, widths: tuple[int, ...], upsample: str = "transposed"
+    ) -> None:
         super().__init__()
         self.down = nn.ModuleList()
         prev = in_channels
@@ -94,8 +107,12 @@ class UNet(nn.Module):
         self.up = nn.ModuleList()
         self.merge = nn.ModuleList()
         for w in reversed(widths[:-1]):
-            self.up.append(nn.ConvTranspose2d(prev, w, 2, stride=2))
-            self.merge.append(_DoubleConv(2 * w, w))
+            if upsample == "bilinear":  # FSG-Net: no weights in the upsampling, the merge reduces
+                self.up.append(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True))
+                self.merge.append(_DoubleConv(prev + w, w))
+            else:
+                self.up.append(nn.ConvTranspose2d(prev, w, 2, stride=2))
+                self.merge.append(_DoubleConv(2 * w, w))
             prev = w
         self.out = nn.Conv2d(prev, out_channels, 1)
         self.pool = nn.MaxPool2d(2)
@@ -114,4 +131,4 @@ class UNet(nn.Module):
 
 
 def build_head(head: str, preset: HeadsPreset, n_classes: int) -> UNet:
-    return UNet(2, n_classes, preset.widths(head))
+    return UNet(2, n_classes, preset.widths(head), preset.upsample)

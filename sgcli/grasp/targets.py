@@ -9,12 +9,22 @@ scaled by 0.1 m (clipped to +-5; NaN -> 0, the median), and the heatmap H_q
 in [0, 1]. Centring makes a global depth shift (FSG-Net's up-to-400 mm shift
 augmentation) irrelevant, so that augmentation is not needed.
 
-Targets: start blank; for each of the target object's grasps (at most 300,
-best score first) a patch is drawn centred on the grasp: a rotated rectangle
-of a third of the opening by half the jaw (GG-CNN's convention), with
-quality 1, the angle's class and the width's class (``sgcli.grasp.bins``).
-Patches are drawn worst first so the best grasp wins where they overlap.
-Background: quality 0, angle = the bin of 0 degrees, width = class 0.
+Targets (:class:`TargetRules`, each choice an option of ``train-heads``):
+start blank; for each selected grasp a patch is drawn centred on it, a
+rotated rectangle along the opening by across the jaw (``patch``: ``fsg``,
+FSG-Net's ``compact_polygon_coords``, a sixth of the opening by half the jaw,
+the default; ``sgcli``, a third of the opening by half the jaw), with the
+angle's class and the width's class (``sgcli.grasp.bins``). Quality is 1 on
+the target's patches only. The angle and width maps are drawn from every
+object's grasps (``maps="all"``, FSG-Net's heatmap generator, the default)
+or the target's only (``maps="target"``); the target's patches are drawn
+last, so where they overlap another object's the target's grasp wins.
+Grasps per object (``selection``): ``stride``, FSG-Net's
+``load_from_graspnet_file`` (the rows whose score is below 1.0, its friction
+filter, then every ``n // 300``-th row in file order, drawn in that order),
+the default; or ``top``, the 300 best by score drawn worst first so the best
+owns overlaps. Background: quality 0, angle = the bin of 0 degrees, width =
+class 0.
 """
 
 from __future__ import annotations
@@ -24,12 +34,36 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from sgcli.errors import ConfigError
 from sgcli.geometry.camera import pixels_to_mm
 from sgcli.grasp.bins import Bins
 from sgcli.structures import rectangles
 
 MAX_GRASPS_PER_OBJECT = 300
 DEPTH_SCALE_M = 0.1
+#: FSG-Net keeps the rect rows whose score column is below this (its ``frict_th=1.0``)
+FSG_SCORE_FILTER = 1.0
+PATCHES = {"fsg": (1 / 6, 1 / 2), "sgcli": (1 / 3, 1 / 2)}  # (along the opening, across the jaw)
+MAPS = ("all", "target")
+SELECTIONS = ("stride", "top")
+
+
+@dataclass(frozen=True)
+class TargetRules:
+    """How grasps become target maps (defaults: FSG-Net's; see the module docstring)."""
+
+    patch: str = "fsg"
+    maps: str = "all"
+    selection: str = "stride"
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("patch", self.patch, tuple(PATCHES)), ("grasp-maps", self.maps, MAPS),
+                                     ("selection", self.selection, SELECTIONS)):  # fmt: skip
+            if value not in allowed:
+                raise ConfigError(f"unknown --{name} {value!r}; choose {' or '.join(allowed)}")
+
+    def to_json(self) -> dict:
+        return {"patch": self.patch, "maps": self.maps, "selection": self.selection}
 
 
 @dataclass(frozen=True)
@@ -110,10 +144,45 @@ def grasp_widths(rects: np.ndarray, depth: np.ndarray | None, fx: float | None, 
         return rects[:, 3].copy()
     if depth is None or fx is None:
         raise ValueError("metric width bins need depth and fx")
-    z = np.array([centre_depth(depth, x, y) for x, y in rects[:, :2]])
+    z = centre_depths(depth, rects[:, 0], rects[:, 1])
     median = np.nanmedian(depth) if np.isfinite(depth).any() else np.nan
     z = np.where(np.isfinite(z), z, median)
     return pixels_to_mm(rects[:, 3], z, fx)
+
+
+def centre_depths(depth: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int = 3) -> np.ndarray:
+    """:func:`centre_depth` of many points at once (the same windows, clipped at the borders)."""
+    h, w = depth.shape
+    if not len(xs):
+        return np.zeros(0)
+    pad = 2 * radius + 1  # a centre past the frame by more than the radius sees nothing
+    padded = np.pad(depth.astype(np.float64), pad, constant_values=np.nan)
+    xi = np.clip(np.round(np.asarray(xs)).astype(np.int64), -radius - 1, w + radius) + pad
+    yi = np.clip(np.round(np.asarray(ys)).astype(np.int64), -radius - 1, h + radius) + pad
+    offsets = np.arange(-radius, radius + 1)
+    windows = padded[yi[:, None, None] + offsets[None, :, None], xi[:, None, None] + offsets[None, None, :]]
+    windows = windows.reshape(len(xi), -1)
+    out = np.full(len(xi), np.nan)
+    valid = np.isfinite(windows).any(axis=1)
+    if valid.any():
+        out[valid] = np.nanmedian(windows[valid], axis=1)
+    return out
+
+
+def select_grasps(scores: np.ndarray, object_ids: np.ndarray, selection: str, max_grasps: int = MAX_GRASPS_PER_OBJECT) -> np.ndarray:
+    """Indices of the grasps drawn, per object, in drawing order (later ones overwrite)."""
+    scores, object_ids = np.asarray(scores), np.asarray(object_ids)
+    chosen = []
+    for obj in np.unique(object_ids):
+        rows = np.flatnonzero(object_ids == obj)
+        if selection == "top":
+            best = rows[np.argsort(-scores[rows], kind="stable")[:max_grasps]]
+            chosen.append(best[::-1])  # worst first: the best grasp owns overlaps
+        else:
+            rows = rows[scores[rows] < FSG_SCORE_FILTER]
+            step = len(rows) // max_grasps if len(rows) > max_grasps else 1
+            chosen.append(rows[::step])
+    return np.concatenate(chosen) if chosen else np.zeros(0, np.int64)
 
 
 def grasp_targets(
@@ -123,31 +192,50 @@ def grasp_targets(
     grid: WorkGrid,
     bins: Bins,
     max_grasps: int = MAX_GRASPS_PER_OBJECT,
+    *,
+    is_target: np.ndarray | None = None,
+    object_ids: np.ndarray | None = None,
+    rules: TargetRules = TargetRules(patch="sgcli", maps="target", selection="top"),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Quality, angle and width class maps (Hp, Wp) int64 of one target's grasps.
+    """Quality, angle and width class maps (Hp, Wp) int64.
 
     Args:
-        rects: (N, 5) frame-pixel rectangles of the target object(s).
-        scores: (N,) higher is better; the best ``max_grasps`` are drawn.
+        rects: (N, 5) frame-pixel rectangles (the target's, or every object's with ``is_target``).
+        scores: (N,) the grasps' scores (higher is better for ``top``; ``stride`` filters them).
         widths: (N,) opening widths in the bins' unit.
+        is_target: (N,) bool, the target's grasps (None: all are); only they make quality.
+        object_ids: (N,) the object of each grasp (None: one object); selection is per object.
+        rules: patch, maps and selection (the default here is the rule before issue 11, kept for
+            direct callers; training passes its own).
     """
     shape = (grid.padded_height, grid.padded_width)
     quality = np.zeros(shape, np.uint8)
     angle = np.full(shape, bins.angle_background, np.uint8)
     width = np.zeros(shape, np.uint8)
     rects = np.asarray(rects, np.float64).reshape(-1, 5)
-    if len(rects):
-        order = np.argsort(-np.asarray(scores), kind="stable")[:max_grasps][::-1]  # worst first
-        grid_rects = grid.to_grid(rects[order])
-        patches = grid_rects.copy()
-        patches[:, 3] = np.maximum(grid_rects[:, 3] / 3.0, 1.0)
-        patches[:, 4] = np.maximum(grid_rects[:, 4] / 2.0, 1.0)
-        corners = rectangles.to_corners(patches)
-        angle_k = bins.angle_class(grid_rects[:, 2])
-        width_k = bins.width_class(np.asarray(widths)[order])
-        for poly, a, w in zip(corners, angle_k, width_k):
-            pts = np.round(poly).astype(np.int32)
+    n = len(rects)
+    is_target = np.ones(n, bool) if is_target is None else np.asarray(is_target, bool)
+    object_ids = np.zeros(n, np.int64) if object_ids is None else np.asarray(object_ids)
+    if rules.maps == "target":
+        keep = np.flatnonzero(is_target)
+    else:
+        keep = np.arange(n)
+    if not len(keep):
+        return quality.astype(np.int64), angle.astype(np.int64), width.astype(np.int64)
+    order = keep[select_grasps(np.asarray(scores)[keep], object_ids[keep], rules.selection, max_grasps)]
+    order = np.concatenate([order[~is_target[order]], order[is_target[order]]])  # the target last
+    grid_rects = grid.to_grid(rects[order])
+    along, across = PATCHES[rules.patch]
+    patches = grid_rects.copy()
+    patches[:, 3] = np.maximum(grid_rects[:, 3] * along, 1.0)
+    patches[:, 4] = np.maximum(grid_rects[:, 4] * across, 1.0)
+    corners = rectangles.to_corners(patches)
+    angle_k = bins.angle_class(grid_rects[:, 2])
+    width_k = bins.width_class(np.asarray(widths)[order])
+    for poly, a, w, t in zip(corners, angle_k, width_k, is_target[order]):
+        pts = np.round(poly).astype(np.int32)
+        if t:
             cv2.fillPoly(quality, [pts], 1)
-            cv2.fillPoly(angle, [pts], int(a))
-            cv2.fillPoly(width, [pts], int(w))
+        cv2.fillPoly(angle, [pts], int(a))
+        cv2.fillPoly(width, [pts], int(w))
     return quality.astype(np.int64), angle.astype(np.int64), width.astype(np.int64)

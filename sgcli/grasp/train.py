@@ -8,10 +8,14 @@ ground-truth class mask (``--heatmap gt``, an ablation the paper lacks), and
 the targets are the ground-truth grasps of every instance of the class.
 
 Each head is trained on its own (cross-entropy, class weights for angle and
-width, Adam with weight decay 1e-5), with horizontal and vertical flips and
-random translations (a crop of 90 % of the frame placed at a random offset);
-the grasp rectangles are transformed with the images, so the targets stay
-exact. A checkpoint is written after every epoch and training resumes from it.
+width, Adam with weight decay 1e-5), with an augmentation (``AUGMENTATIONS``):
+``fsg`` (FSG-Net's: a zoom of 1 to 1.35 and a rotation of +-5 degrees about
+the frame centre, the default), ``flip`` (horizontal and vertical flips and a
+random translation, a crop of 90 % of the frame placed at a random offset,
+sgcli before issue 11), ``rotate`` (flips, a zoom of 1 to 1.35 and any
+rotation) or ``none``. The grasp rectangles are transformed with the images,
+so the targets stay exact (FSG-Net rotates its label images instead). A
+checkpoint is written after every epoch and training resumes from it.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS, get_preset
-from sgcli.grasp.targets import WorkGrid, grasp_targets, grasp_widths, head_inputs
+from sgcli.grasp.targets import TargetRules, WorkGrid, grasp_targets, grasp_widths, head_inputs
 from sgcli.grasp.validation import head_figures, score_of
 from sgcli.store.candidates import CandidateStore
 from sgcli.structures.frame import FrameSource
@@ -46,6 +50,8 @@ EpochReport = Callable[[str, int, dict, "str | None"], None]
 LOSS_REGIONS = ("graspable", "all")
 #: which epoch's weights a head keeps: the last, or the best on the held-out frames
 KEEP = ("last", "best")
+#: the training augmentations; see the module docstring
+AUGMENTATIONS = ("fsg", "flip", "rotate", "none")
 
 
 def split_held_out(samples: list[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
@@ -80,8 +86,9 @@ class HeadsData(torch.utils.data.Dataset):
         candidates: CandidateStore | None,
         bins: Bins,
         long_side: int,
-        augment: bool,
+        augment: str,
         seed: int,
+        rules: TargetRules = TargetRules(),
     ) -> None:
         self.dataset = dataset
         self.samples = samples
@@ -90,6 +97,7 @@ class HeadsData(torch.utils.data.Dataset):
         self.long_side = long_side
         self.augment = augment
         self.seed = seed
+        self.rules = rules
         self.epoch = 0
         self._frames: dict[str, object] = {}
 
@@ -98,7 +106,7 @@ class HeadsData(torch.utils.data.Dataset):
 
     def _frame(self, key: str):
         if key not in self._frames:
-            if len(self._frames) > 64:
+            if len(self._frames) > 512:  # a demo's training split stays in memory
                 self._frames.clear()
             self._frames[key] = self.dataset.load(key)
         return self._frames[key]
@@ -117,18 +125,25 @@ class HeadsData(torch.utils.data.Dataset):
         depth = frame.depth if frame.depth is not None else np.full(frame.rgb.shape[:2], np.nan, np.float32)
         heat = self.heatmap(sample, frame)
         instance_ids = [j for j, c in frame.instance_classes.items() if c == sample.class_id]
-        keep = np.isin(frame.grasps.instance_ids, instance_ids)
+        is_target = np.isin(frame.grasps.instance_ids, instance_ids)
+        keep = is_target if self.rules.maps == "target" else np.ones(len(is_target), bool)
         rects = frame.grasps.rects[keep].astype(np.float64)
-        scores = frame.grasps.scores[keep]
         fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
-        widths = grasp_widths(rects, depth, fx, self.bins)  # before any transform: metric widths stay
+        # per grasp: score, width (before any transform: metric widths stay), object, target?
+        extra = np.stack([
+            frame.grasps.scores[keep].astype(np.float64), grasp_widths(rects, depth, fx, self.bins),
+            frame.grasps.instance_ids[keep].astype(np.float64), is_target[keep].astype(np.float64),
+        ], axis=1)  # fmt: skip
         heat = cv2_resize_like(heat, depth.shape)
-        if self.augment:
+        if self.augment != "none":
             rng = np.random.default_rng([self.seed, self.epoch, i])
-            depth, heat, rects = augment(depth, heat, rects, rng)
+            depth, heat, rects, extra = augment(depth, heat, rects, extra, rng, self.augment)
         grid = WorkGrid.for_frame(*depth.shape, self.long_side)
         inputs = head_inputs(depth, heat, grid)
-        quality, angle, width = grasp_targets(rects, scores, widths, grid, self.bins)
+        quality, angle, width = grasp_targets(
+            rects, extra[:, 0], extra[:, 1], grid, self.bins,
+            is_target=extra[:, 3] > 0, object_ids=extra[:, 2].astype(np.int64), rules=self.rules,
+        )  # fmt: skip
         return torch.from_numpy(inputs), torch.from_numpy(quality), torch.from_numpy(angle), torch.from_numpy(width)
 
 
@@ -137,18 +152,42 @@ def cv2_resize_like(heat: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cv2.resize(heat, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
-def augment(depth: np.ndarray, heat: np.ndarray, rects: np.ndarray, rng: np.random.Generator):
-    """Flips and a random translation of frame-sized arrays, with the rectangles moved alike."""
+def augment(depth: np.ndarray, heat: np.ndarray, rects: np.ndarray, extra: np.ndarray, rng: np.random.Generator, mode: str):
+    """One augmentation (``AUGMENTATIONS``) of frame-sized arrays, the rectangles moved alike;
+    ``extra`` holds per-rectangle columns kept with them (rectangles whose centre leaves the
+    frame are dropped)."""
     h, w = depth.shape
     rects = rects.copy()
-    if rng.random() < 0.5:  # horizontal flip: x -> w-1-x, theta -> -theta
-        depth, heat = depth[:, ::-1], heat[:, ::-1]
-        rects[:, 0] = w - 1 - rects[:, 0]
-        rects[:, 2] = wrap_angle(-rects[:, 2])
-    if rng.random() < 0.5:  # vertical flip
-        depth, heat = depth[::-1], heat[::-1]
-        rects[:, 1] = h - 1 - rects[:, 1]
-        rects[:, 2] = wrap_angle(-rects[:, 2])
+    if mode in ("flip", "rotate"):
+        if rng.random() < 0.5:  # horizontal flip: x -> w-1-x, theta -> -theta
+            depth, heat = depth[:, ::-1], heat[:, ::-1]
+            rects[:, 0] = w - 1 - rects[:, 0]
+            rects[:, 2] = wrap_angle(-rects[:, 2])
+        if rng.random() < 0.5:  # vertical flip
+            depth, heat = depth[::-1], heat[::-1]
+            rects[:, 1] = h - 1 - rects[:, 1]
+            rects[:, 2] = wrap_angle(-rects[:, 2])
+    if mode == "flip":
+        return _translate(depth, heat, rects, extra, rng)
+    degrees = float(rng.uniform(-5.0, 5.0) if mode == "fsg" else rng.uniform(-180.0, 180.0))
+    zoom = float(rng.uniform(1.0, 1.35))
+    # cv2: a positive angle turns the image counter-clockwise as displayed, as theta counts
+    matrix = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, zoom)
+    depth = cv2.warpAffine(np.ascontiguousarray(depth), matrix, (w, h), flags=cv2.INTER_NEAREST,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))  # fmt: skip
+    heat = cv2.warpAffine(np.ascontiguousarray(heat), matrix, (w, h), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+    centres = np.c_[rects[:, :2], np.ones(len(rects))] @ matrix.T
+    rects[:, :2] = centres
+    rects[:, 2] = wrap_angle(rects[:, 2] + np.radians(degrees))
+    rects[:, 3:5] *= zoom
+    inside = (centres[:, 0] >= 0) & (centres[:, 0] <= w - 1) & (centres[:, 1] >= 0) & (centres[:, 1] <= h - 1)
+    return depth, heat, rects[inside], extra[inside]
+
+
+def _translate(depth, heat, rects, extra, rng):
+    """A crop of 90 % of the frame placed at a random offset (sgcli's ``flip`` augmentation)."""
+    h, w = depth.shape
     ch, cw = int(h * 0.9), int(w * 0.9)
     y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
     ty, tx = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
@@ -159,7 +198,7 @@ def augment(depth: np.ndarray, heat: np.ndarray, rects: np.ndarray, rng: np.rand
     rects[:, 0] += tx - x0
     rects[:, 1] += ty - y0
     inside = (rects[:, 0] >= tx) & (rects[:, 0] < tx + cw) & (rects[:, 1] >= ty) & (rects[:, 1] < ty + ch)
-    return np.ascontiguousarray(moved_depth), np.ascontiguousarray(moved_heat), rects[inside]
+    return np.ascontiguousarray(moved_depth), np.ascontiguousarray(moved_heat), rects[inside], extra[inside]
 
 
 def train_heads(
@@ -183,6 +222,9 @@ def train_heads(
     validation_fraction: float = 0.1,
     keep: str = "last",
     epoch_report: EpochReport | None = None,
+    rules: TargetRules = TargetRules(),
+    augmentation: str = "fsg",
+    upsample: str | None = None,
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
 
@@ -194,8 +236,12 @@ def train_heads(
     them are recorded (``sgcli.grasp.validation``) with the best epoch; ``keep`` says whose
     weights the head keeps (``last``, the default: a held-out set of a few frames picks a noisy
     best; ``best``), and a kept head that collapsed is marked in ``checkpoint.collapsed``.
+    ``rules`` (``sgcli.grasp.targets.TargetRules``), ``augmentation`` (``AUGMENTATIONS``) and
+    ``upsample`` (None: the preset's) are recorded; a checkpoint is resumed only with the same.
     """
-    preset = get_preset(preset_name)
+    preset = get_preset(preset_name, upsample)
+    if augmentation not in AUGMENTATIONS:
+        raise ConfigError(f"unknown --augment {augmentation!r}; choose {', '.join(AUGMENTATIONS)}")
     unknown = set(heads) - set(HEADS)
     if unknown:
         raise ConfigError(f"unknown head(s) {sorted(unknown)}; choose from {', '.join(HEADS)}")
@@ -207,8 +253,14 @@ def train_heads(
         checkpoint = HeadsCheckpoint.load(out)
         if checkpoint.preset != preset or checkpoint.bins != bins:
             raise SgcliError(
-                f"{out}: a checkpoint of preset {checkpoint.preset.name!r} with {checkpoint.bins.width_unit} width bins; "
-                f"training {preset.name!r} would mix them: pass another --out or the same --preset"
+                f"{out}: a checkpoint of preset {checkpoint.preset.name!r} ({checkpoint.preset.upsample} upsampling) "
+                f"with {checkpoint.bins.width_unit} width bins ({checkpoint.bins.width_classes} classes); training "
+                f"{preset.name!r} would mix them: pass another --out or the same --preset and options"
+            )
+        if checkpoint.epochs and (checkpoint.targets != rules.to_json() or checkpoint.augmentation != augmentation):
+            raise SgcliError(
+                f"{out}: trained with targets {checkpoint.targets} and {checkpoint.augmentation!r} augmentation; "
+                "pass another --out or the same options"
             )
         if checkpoint.dataset != dataset_name or checkpoint.heatmap != heatmap:
             raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
@@ -221,11 +273,12 @@ def train_heads(
     if checkpoint.epochs and checkpoint.loss_region != loss_region:
         raise SgcliError(f"{out}: trained with the {checkpoint.loss_region!r} loss region; pass another --out")
     checkpoint.loss_region = loss_region
+    checkpoint.targets, checkpoint.augmentation = rules.to_json(), augmentation
     torch_device = resolve_device(device)
     train_samples, held_out = split_held_out(samples, validation_fraction, seed)
     source = candidates if heatmap == "candidate" else None
-    data = HeadsData(dataset, train_samples, source, bins, preset.long_side, True, seed)
-    validation = HeadsData(dataset, held_out, source, bins, preset.long_side, False, seed)
+    data = HeadsData(dataset, train_samples, source, bins, preset.long_side, augmentation, seed, rules)
+    validation = HeadsData(dataset, held_out, source, bins, preset.long_side, "none", seed, rules)
     held_out_items = [validation[i] for i in range(len(validation))]  # no augmentation: built once
     weights = {
         "quality": None
@@ -234,6 +287,11 @@ def train_heads(
         "angle": torch.from_numpy(bins.angle_weights()),
         "width": torch.from_numpy(bins.width_weights()),
     }
+    # The heads are separate networks with their own losses and optimisers (the paper's per-head
+    # training); each head's batches are the same (same shuffle seed and augmentation per epoch),
+    # so one pass over the data per epoch feeds every head still training: the same result as
+    # one pass per head, at a third of the data cost.
+    nets, optims, losses_fn = {}, {}, {}
     for head in heads:
         torch.manual_seed(seed)
         net = checkpoint.model(head).to(torch_device)
@@ -244,39 +302,45 @@ def train_heads(
             optim.load_state_dict(checkpoint.optimizer[head])
         w = weights[head]
         masked = head != "quality" and loss_region == "graspable"
-        loss_fn = nn.CrossEntropyLoss(
+        nets[head], optims[head] = net, optim
+        losses_fn[head] = nn.CrossEntropyLoss(
             weight=None if w is None else w.to(torch_device), reduction="none" if masked else "mean"
         )
-        target_index = {"quality": 1, "angle": 2, "width": 3}[head]
-        generator = torch.Generator().manual_seed(seed)
-        start_epoch = checkpoint.epochs.get(head, 0)
-        for epoch in range(start_epoch, epochs):
-            data.epoch = epoch
-            generator.manual_seed(seed * 1000 + epoch)
-            loader = torch.utils.data.DataLoader(
-                data, batch_size=batch_size or preset.batch_size, shuffle=True, generator=generator
-            )
-            net.train()
-            total, count = 0.0, 0
-            for step, batch in enumerate(loader):
-                inputs, target = batch[0].to(torch_device), batch[target_index].to(torch_device)
-                optim.zero_grad()
-                loss = loss_fn(net(inputs), target)
-                if masked:
-                    # only where the decoder reads them: the graspable pixels (quality target 1)
-                    graspable = (batch[1] > 0).to(torch_device)
+    target_index = {"quality": 1, "angle": 2, "width": 3}
+    generator = torch.Generator().manual_seed(seed)
+    first_epoch = min((checkpoint.epochs.get(h, 0) for h in heads), default=epochs)
+    for epoch in range(first_epoch, epochs):
+        active = [h for h in heads if checkpoint.epochs.get(h, 0) <= epoch]
+        data.epoch = epoch
+        generator.manual_seed(seed * 1000 + epoch)
+        loader = torch.utils.data.DataLoader(
+            data, batch_size=batch_size or preset.batch_size, shuffle=True, generator=generator
+        )
+        totals = dict.fromkeys(active, 0.0)
+        count = 0
+        for head in active:
+            nets[head].train()
+        for step, batch in enumerate(loader):
+            inputs = batch[0].to(torch_device)
+            graspable = (batch[1] > 0).to(torch_device)
+            count += len(inputs)
+            for head in active:
+                optims[head].zero_grad()
+                loss = losses_fn[head](nets[head](inputs), batch[target_index[head]].to(torch_device))
+                if loss.dim():  # the graspable loss region: only where the decoder reads them
                     loss = (loss * graspable).sum() / graspable.sum().clamp(min=1)
                 loss.backward()
-                optim.step()
-                total += float(loss.detach()) * len(inputs)
-                count += len(inputs)
+                optims[head].step()
+                totals[head] += float(loss.detach()) * len(inputs)
                 if progress is not None:
                     progress(head, epoch, step + 1, len(loader), float(loss.detach()))
+        for head in active:
+            net = nets[head]
             state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
             checkpoint.last_state[head] = state
-            checkpoint.optimizer[head] = optim.state_dict()
+            checkpoint.optimizer[head] = optims[head].state_dict()
             checkpoint.epochs[head] = epoch + 1
-            checkpoint.losses.setdefault(head, []).append(total / max(count, 1))
+            checkpoint.losses.setdefault(head, []).append(totals[head] / max(count, 1))
             figures, collapse = head_figures(net, head, held_out_items, torch_device)
             history = checkpoint.validation.setdefault(head, [])
             history.append(figures)
@@ -291,5 +355,5 @@ def train_heads(
                     checkpoint.collapsed[head] = collapse
             if epoch_report is not None:
                 epoch_report(head, epoch, figures, collapse)
-            checkpoint.save(out)
+        checkpoint.save(out)
     return checkpoint

@@ -11,7 +11,10 @@ augmentation):
   deviation of the foreground probability over the frame;
 - ``angle`` and ``width``: ``accuracy``, the share of graspable target pixels
   whose argmax class is the target's (width: among the non-background classes,
-  as the decoder reads it).
+  as the decoder reads it); ``angle`` also ``within_30``, the share whose bin
+  centre is less than 30 degrees from the target bin's (A_semGR's angle
+  tolerance: neighbouring bins count, as the grasps of an object spread over
+  several).
 
 A head has **collapsed** when its output does not follow the input: the
 quality head's foreground probability is flat over every frame
@@ -39,7 +42,7 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
     """Figures of ``head`` on held-out items ``(inputs, quality, angle, width)`` (tensors), and the
     collapse reason (None when the head follows its input)."""
     target_index = {"quality": 1, "angle": 2, "width": 3}[head]
-    hits, inter, union, spreads, correct, total = 0, 0, 0, [], 0, 0
+    hits, inter, union, spreads, correct, total, near = 0, 0, 0, [], 0, 0, 0
     predicted, wanted = set(), set()
     for item in items:
         inputs, graspable = item[0], item[1].numpy() > 0
@@ -61,6 +64,10 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
             logits[0] = -np.inf  # the decoder never reads the background class
         classes = logits.argmax(axis=0)[graspable]
         correct += int((classes == target[graspable]).sum())
+        if head == "angle":  # bins are 180/n degrees: the class distance modulo n, in degrees
+            n_bins = logits.shape[0]
+            apart = np.abs(classes - target[graspable]) % n_bins
+            near += int((np.minimum(apart, n_bins - apart) * 180.0 / n_bins < 30.0).sum())
         total += int(graspable.sum())
         predicted.update(np.unique(classes).tolist())
         wanted.update(np.unique(target[graspable]).tolist())
@@ -71,6 +78,8 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
         flat = spreads and max(spreads) < FLAT_SPREAD
         return figures, "foreground probability flat over every frame" if flat else None
     figures = {"accuracy": correct / total if total else 0.0}
+    if head == "angle":
+        figures["within_30"] = near / total if total else 0.0
     if len(predicted) == 1 and len(wanted) > 1:
         return figures, f"one class ({next(iter(predicted))}) on every graspable pixel, targets hold {len(wanted)}"
     return figures, None

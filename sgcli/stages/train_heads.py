@@ -16,6 +16,7 @@ from sgcli.errors import DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS
+from sgcli.grasp.targets import TargetRules
 from sgcli.grasp.train import EpochReport, Sample, TrainProgress, train_heads
 from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import read_episodes
@@ -44,6 +45,14 @@ class TrainHeadsRequest:
     loss_region: str = "all"  # where the angle and width losses count (sgcli.grasp.train)
     validation_fraction: float = 0.1  # of the split's frames, held out for the per-epoch figures
     keep: str = "last"  # whose weights each head keeps: the last epoch's or the best held-out one's
+    # FSG-Net's choices by default (docs/grasp.md): width classes, patch, maps, selection,
+    # augmentation and upsampling (None: the preset's)
+    width_classes: str = "fsg"
+    patch: str = "fsg"
+    grasp_maps: str = "all"
+    selection: str = "stride"
+    augmentation: str = "fsg"
+    upsample: str | None = None
 
     @property
     def run(self) -> RunLayout:
@@ -86,9 +95,10 @@ def run_train_heads(
         checkpoint = train_heads(
             dataset, samples, candidates, out, request.preset, request.epochs, request.heads,
             request.heatmap, request.device, request.seed, request.batch_size, request.lr, progress,
-            bins=Bins.for_widths(dataset.grasp_width_range), dataset_name=dataset.name,
+            bins=Bins.for_widths(dataset.grasp_width_range, request.width_classes), dataset_name=dataset.name,
             loss_region=request.loss_region, validation_fraction=request.validation_fraction, keep=request.keep,
-            epoch_report=epoch_report,
+            epoch_report=epoch_report, rules=TargetRules(request.patch, request.grasp_maps, request.selection),
+            augmentation=request.augmentation, upsample=request.upsample,
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)
 

@@ -123,7 +123,7 @@ def test_collapse_detector_fires_on_a_constant_head_not_on_trained_ones(trained)
     from sgcli.grasp.validation import head_figures
 
     with CandidateStore(paths.candidates) as candidates:
-        data = HeadsData(dataset, samples[:6], candidates, checkpoint.bins, checkpoint.preset.long_side, False, 0)
+        data = HeadsData(dataset, samples[:6], candidates, checkpoint.bins, checkpoint.preset.long_side, "none", 0)
         items = [data[i] for i in range(len(data))]
         for head, n in (("angle", checkpoint.bins.n_angle), ("width", checkpoint.bins.n_width_classes), ("quality", 2)):
             _, reason = head_figures(ConstantHead(n, 1), head, items, torch.device("cpu"))
