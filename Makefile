@@ -17,6 +17,9 @@ DEMO_FRAMES ?= 6
 DEMO_CLASSES ?= 16
 DEMO_TRAIN_EPISODES ?= 300
 DEMO_EPOCHS ?= 10
+# the angle and width losses on the graspable pixels: FSG-Net's every-pixel loss collapses the
+# angle head to the background bin on this data (docs/grasp.md)
+DEMO_HEADS_OPTIONS ?= --loss-region graspable
 DEMO_HEADS := $(DEMO_DIR)/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt
 
 # The real datasets and checkpoints (never downloaded by sgcli).

@@ -74,7 +74,6 @@ RECIPE = {"augmentation": "rotate", "loss_region": "graspable"}
 
 
 def train_boxes(out, epochs: int = EPOCHS, **options) -> HeadsCheckpoint:
-    torch.set_num_threads(2)
     scenes = BoxScenes(48, seed=0)
     samples = [Sample(k, 1, -1) for k in scenes.frames]
     with mock.patch.dict(PRESETS, {"tiny": TINY}):

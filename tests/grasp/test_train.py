@@ -32,7 +32,7 @@ GRASPNET = {"bins": Bins.for_widths(GraspNetDataset.grasp_width_range), "dataset
 
 @pytest.fixture(scope="module")
 def trained(synth_root, tmp_path_factory):
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)  # a shared machine: spinning OpenMP threads under contention cost more
     cache = tmp_path_factory.mktemp("cache")
     dataset = GraspNetDataset(synth_root)
     run_propose(ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(), cache))
