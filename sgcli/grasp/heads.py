@@ -12,12 +12,13 @@ Presets fix the channel widths of each head and the grid's long side:
 - ``paper``: quality [4, 8, 16, 32] (the paper's), angle [32 .. 512] and width
   [16 .. 256] (FSG-Net's), long side 640 (half of a GraspNet frame; FSG-Net
   trains on 721x721 full-resolution crops, far beyond a CPU);
-Both upsample bilinearly in the decoder (FSG-Net's ``Up``; ``upsample``).
-
 - ``cpu``: quality [4, 8, 16, 32], angle and width [8, 16, 32, 64], long side
   160, small enough to train the demo on 2 CPU cores in minutes; its quality
   loss weighs the graspable class 4x (an assumption for short training, see
   docs/grasp.md).
+
+Both upsample bilinearly in the decoder (FSG-Net's ``Up``; ``upsample``
+replaces it with a 2x2 transposed convolution).
 """
 
 from __future__ import annotations
@@ -74,12 +75,13 @@ def get_preset(name: str, upsample: str | None = None) -> HeadsPreset:
 
 
 class _DoubleConv(nn.Sequential):
-    def __init__(self, c_in: int, c_out: int) -> None:
+    def __init__(self, c_in: int, c_out: int, c_mid: int | None = None) -> None:
+        c_mid = c_mid or c_out
         super().__init__(
-            nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
-            nn.BatchNorm2d(c_out),
+            nn.Conv2d(c_in, c_mid, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_mid),
             nn.ReLU(inplace=True),
-            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+            nn.Conv2d(c_mid, c_out, 3, padding=1, bias=False),
             nn.BatchNorm2d(c_out),
             nn.ReLU(inplace=True),
         )
@@ -99,21 +101,28 @@ class UNet(nn.Module):
         self, in_channels: int, out_channels: int, widths: tuple[int, ...], upsample: str = "transposed"
     ) -> None:
         super().__init__()
+        bilinear = upsample == "bilinear"
+        # FSG-Net's bilinear UNet halves the deepest level and every upsampling stage's output
+        # (its ``factor``), the weightless upsampling leaving the merge to reduce the channels.
+        levels = [*widths[:-1], widths[-1] // 2 if bilinear else widths[-1]]
         self.down = nn.ModuleList()
         prev = in_channels
-        for w in widths:
+        for w in levels:
             self.down.append(_DoubleConv(prev, w))
             prev = w
         self.up = nn.ModuleList()
         self.merge = nn.ModuleList()
-        for w in reversed(widths[:-1]):
-            if upsample == "bilinear":  # FSG-Net: no weights in the upsampling, the merge reduces
+        skips = list(reversed(widths[:-1]))
+        for i, w in enumerate(skips):
+            if bilinear:
+                out = skips[i + 1] if i + 1 < len(skips) else w  # the next skip's width; the last: w
                 self.up.append(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True))
-                self.merge.append(_DoubleConv(prev + w, w))
+                self.merge.append(_DoubleConv(prev + w, out, (prev + w) // 2))
+                prev = out
             else:
                 self.up.append(nn.ConvTranspose2d(prev, w, 2, stride=2))
                 self.merge.append(_DoubleConv(2 * w, w))
-            prev = w
+                prev = w
         self.out = nn.Conv2d(prev, out_channels, 1)
         self.pool = nn.MaxPool2d(2)
 
