@@ -73,8 +73,8 @@ EPOCHS = 15
 RECIPE = {"augmentation": "rotate", "loss_region": "graspable"}
 
 
-def train_boxes(out, epochs: int = EPOCHS, **options) -> HeadsCheckpoint:
-    scenes = BoxScenes(48, seed=0)
+def train_boxes(out, epochs: int = EPOCHS, n_frames: int = 48, **options) -> HeadsCheckpoint:
+    scenes = BoxScenes(n_frames, seed=0)
     samples = [Sample(k, 1, -1) for k in scenes.frames]
     with mock.patch.dict(PRESETS, {"tiny": TINY}):
         return train_heads(
