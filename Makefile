@@ -15,8 +15,8 @@ DEMO_EPISODES ?= 100
 DEMO_SCENES ?= 16
 DEMO_FRAMES ?= 6
 DEMO_CLASSES ?= 16
-DEMO_TRAIN_EPISODES ?= 300
-DEMO_EPOCHS ?= 10
+DEMO_TRAIN_EPISODES ?= 200
+DEMO_EPOCHS ?= 8
 # the angle and width losses on the graspable pixels: FSG-Net's every-pixel loss collapses the
 # angle head to the background bin on this data (docs/grasp.md)
 DEMO_HEADS_OPTIONS ?= --loss-region graspable
