@@ -56,6 +56,10 @@ class HeadsCheckpoint:
     #: head -> why its output does not vary over the frame (a collapsed head), if it does not
     collapsed: dict[str, str] = field(default_factory=dict)
     loss_region: str = "all"  # where the angle and width losses count (``sgcli.grasp.train``)
+    #: how grasps became target maps (``sgcli.grasp.targets.TargetRules.to_json``), and the
+    #: augmentation; checkpoints written before these options read as the rules of then
+    targets: dict = field(default_factory=lambda: {"patch": "sgcli", "maps": "target", "selection": "top"})
+    augmentation: str = "flip"
 
     def n_classes(self, head: str) -> int:
         return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
@@ -87,6 +91,8 @@ class HeadsCheckpoint:
                 "last_state": self.last_state,
                 "collapsed": self.collapsed,
                 "loss_region": self.loss_region,
+                "targets": self.targets,
+                "augmentation": self.augmentation,
             },
             tmp,
         )
@@ -113,9 +119,12 @@ class HeadsCheckpoint:
         if missing:
             raise SgcliError(f"{path}: heads checkpoint without {', '.join(missing)}; {fix}")
         try:
-            preset = HeadsPreset(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()})
+            # Checkpoints written before an option existed hold the rule they were trained with.
+            preset = HeadsPreset(
+                **{"upsample": "transposed", **{k: tuple(v) if isinstance(v, list) else v for k, v in data["preset"].items()}}
+            )
             _check_preset(preset)
-            bins = Bins(**data["bins"])
+            bins = Bins(**{"width_classes": "sgcli", **data["bins"]})
             checkpoint = cls(
                 preset,
                 bins,
@@ -130,6 +139,8 @@ class HeadsCheckpoint:
                 data.get("last_state", {}),
                 data.get("collapsed", {}),
                 data.get("loss_region", "all"),
+                data.get("targets", {"patch": "sgcli", "maps": "target", "selection": "top"}),
+                data.get("augmentation", "flip"),
             )
             for head in checkpoint.state:
                 checkpoint.model(head)  # the weights fit the preset's architecture

@@ -16,11 +16,14 @@ Presets fix the channel widths of each head and the grid's long side:
   160, small enough to train the demo on 2 CPU cores in minutes; its quality
   loss weighs the graspable class 4x (an assumption for short training, see
   docs/grasp.md).
+
+Both upsample bilinearly in the decoder (FSG-Net's ``Up``; ``upsample``
+replaces it with a 2x2 transposed convolution).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import torch
 from torch import nn
@@ -40,6 +43,9 @@ class HeadsPreset:
     lr: float
     batch_size: int
     quality_foreground_weight: float = 1.0  # CE weight of the graspable class (paper: plain CE)
+    #: how the decoder doubles its resolution: ``bilinear`` (FSG-Net's ``Up``) or ``transposed``
+    #: (a 2x2 transposed convolution, sgcli before issue 11; checkpoints of then read as it)
+    upsample: str = "bilinear"
 
     def widths(self, head: str) -> tuple[int, ...]:
         return getattr(self, head)
@@ -56,19 +62,26 @@ PRESETS = {
 }
 
 
-def get_preset(name: str) -> HeadsPreset:
+UPSAMPLE = ("bilinear", "transposed")
+
+
+def get_preset(name: str, upsample: str | None = None) -> HeadsPreset:
+    """A preset by name; ``upsample`` replaces its decoder's upsampling when given."""
     if name not in PRESETS:
         raise ConfigError(f"unknown --preset {name!r}; choose one of {', '.join(PRESETS)}")
-    return PRESETS[name]
+    if upsample is not None and upsample not in UPSAMPLE:
+        raise ConfigError(f"unknown --upsample {upsample!r}; choose {' or '.join(UPSAMPLE)}")
+    return PRESETS[name] if upsample is None else replace(PRESETS[name], upsample=upsample)
 
 
 class _DoubleConv(nn.Sequential):
-    def __init__(self, c_in: int, c_out: int) -> None:
+    def __init__(self, c_in: int, c_out: int, c_mid: int | None = None) -> None:
+        c_mid = c_mid or c_out
         super().__init__(
-            nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
-            nn.BatchNorm2d(c_out),
+            nn.Conv2d(c_in, c_mid, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_mid),
             nn.ReLU(inplace=True),
-            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+            nn.Conv2d(c_mid, c_out, 3, padding=1, bias=False),
             nn.BatchNorm2d(c_out),
             nn.ReLU(inplace=True),
         )
@@ -84,19 +97,32 @@ class UNet(nn.Module):
             be multiples of ``2 ** (len(widths) - 1)``.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, widths: tuple[int, ...]) -> None:
+    def __init__(
+        self, in_channels: int, out_channels: int, widths: tuple[int, ...], upsample: str = "transposed"
+    ) -> None:
         super().__init__()
+        bilinear = upsample == "bilinear"
+        # FSG-Net's bilinear UNet halves the deepest level and every upsampling stage's output
+        # (its ``factor``), the weightless upsampling leaving the merge to reduce the channels.
+        levels = [*widths[:-1], widths[-1] // 2 if bilinear else widths[-1]]
         self.down = nn.ModuleList()
         prev = in_channels
-        for w in widths:
+        for w in levels:
             self.down.append(_DoubleConv(prev, w))
             prev = w
         self.up = nn.ModuleList()
         self.merge = nn.ModuleList()
-        for w in reversed(widths[:-1]):
-            self.up.append(nn.ConvTranspose2d(prev, w, 2, stride=2))
-            self.merge.append(_DoubleConv(2 * w, w))
-            prev = w
+        skips = list(reversed(widths[:-1]))
+        for i, w in enumerate(skips):
+            if bilinear:
+                out = skips[i + 1] if i + 1 < len(skips) else w  # the next skip's width; the last: w
+                self.up.append(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True))
+                self.merge.append(_DoubleConv(prev + w, out, (prev + w) // 2))
+                prev = out
+            else:
+                self.up.append(nn.ConvTranspose2d(prev, w, 2, stride=2))
+                self.merge.append(_DoubleConv(2 * w, w))
+                prev = w
         self.out = nn.Conv2d(prev, out_channels, 1)
         self.pool = nn.MaxPool2d(2)
 
@@ -114,4 +140,4 @@ class UNet(nn.Module):
 
 
 def build_head(head: str, preset: HeadsPreset, n_classes: int) -> UNet:
-    return UNet(2, n_classes, preset.widths(head))
+    return UNet(2, n_classes, preset.widths(head), preset.upsample)
