@@ -28,7 +28,6 @@ from sgcli.cli.options import (
     choice,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
-from sgcli.errors import ConfigError
 from sgcli.geometry.matching import IOU_MODES
 from sgcli.report import write_report
 from sgcli.report.tables import terminal_tables

@@ -99,7 +99,7 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
     try:
         done = set(writer.done_keys())
         todo = sum(ref.key not in done for ref in refs)  # progress counts this run's work only
-        for i, ref in enumerate(refs):
+        for ref in refs:
             if ref.key not in done:
                 frame = first if ref.key == shape_ref[0].key else dataset.load(ref.key)
                 proposals = segmentator.propose(frame)
