@@ -15,6 +15,7 @@ DEMO_EPISODES ?= 100
 DEMO_SCENES ?= 16
 DEMO_FRAMES ?= 6
 DEMO_CLASSES ?= 16
+DEMO_SIZE ?= 320x240
 DEMO_TRAIN_EPISODES ?= 200
 DEMO_EPOCHS ?= 8
 # the angle and width losses on the graspable pixels: FSG-Net's every-pixel loss collapses the
@@ -75,13 +76,11 @@ lint: $(STAMP)
 # The pipeline on the synthetic default: synth -> propose classic -> score handcrafted (1 and 5
 # shots) -> train-heads cpu -> evaluate. Every stage is cached: a second run skips the work done.
 demo: $(STAMP)
-	$(SGCLI) synth $(DEMO_ROOT) --scenes $(DEMO_SCENES) --frames $(DEMO_FRAMES) --classes $(DEMO_CLASSES) --size 320x240 --seed 0
+	$(SGCLI) synth $(DEMO_ROOT) --scenes $(DEMO_SCENES) --frames $(DEMO_FRAMES) --classes $(DEMO_CLASSES) --size $(DEMO_SIZE) --seed 0
 	$(SGCLI) propose graspnet $(DEMO)
 	$(SGCLI) score graspnet $(DEMO) --split train --shots 1 --episodes $(DEMO_TRAIN_EPISODES)
-	for k in 1 5; do \
-	  for f in 0 1 2 3; do $(SGCLI) score graspnet $(DEMO) --split 10i --fold $$f --shots $$k --episodes $(DEMO_EPISODES) || exit 1; done; \
-	  for s in similar novel; do $(SGCLI) score graspnet $(DEMO) --split $$s --shots $$k --episodes $(DEMO_EPISODES) || exit 1; done; \
-	done
+	$(SGCLI) score graspnet $(DEMO) --split 10i --fold all --shots 1,5 --episodes $(DEMO_EPISODES)
+	for s in similar novel; do $(SGCLI) score graspnet $(DEMO) --split $$s --shots 1,5 --episodes $(DEMO_EPISODES) || exit 1; done
 	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs $(DEMO_EPOCHS) $(DEMO_HEADS_OPTIONS)
 	$(SGCLI) evaluate graspnet $(DEMO) --split 10i --fold all --shots 1,5
 	for s in similar novel; do \

@@ -13,10 +13,8 @@ GraspNet chain.
 
 Variables are the Makefile's, with its defaults; a value comes from the
 caller (``--set NAME=VALUE``), else the environment, else the default, as
-``make`` takes them. ``DEMO_SCENES``, ``DEMO_FRAMES`` and ``DEMO_SIZE`` size
-the synthetic data of ``demo`` and ``DEMO_HEADS_EPOCHS`` its head training
-(the values the Makefile's ``demo`` has fixed, by default), so that a test
-can run a smaller demo.
+``make`` takes them. The ``DEMO_*`` variables size the demo (its synthetic
+data, episodes and head training), so that a test can run a smaller one.
 """
 
 from __future__ import annotations
@@ -40,10 +38,13 @@ VARIABLES: dict[str, tuple[str | None, str]] = {
     "SAM_MODEL": ("vit_h", "--sam-model"),
     "DEMO_DIR": ("demo", "the folder of the demo's data and cache"),
     "DEMO_EPISODES": ("100", "episodes of the demo's test score runs"),
-    "DEMO_SCENES": ("8", "synthetic scenes of the demo"),
-    "DEMO_FRAMES": ("4", "frames per synthetic scene of the demo"),
+    "DEMO_SCENES": ("16", "synthetic scenes of the demo"),
+    "DEMO_FRAMES": ("6", "frames per synthetic scene of the demo"),
+    "DEMO_CLASSES": ("16", "object classes of the demo's synthetic data"),
     "DEMO_SIZE": ("320x240", "image size of the demo's synthetic frames"),
-    "DEMO_HEADS_EPOCHS": ("10", "train-heads --epochs of the demo"),
+    "DEMO_TRAIN_EPISODES": ("200", "episodes of the demo's train score run (the heads' data)"),
+    "DEMO_EPOCHS": ("8", "train-heads --epochs of the demo"),
+    "DEMO_HEADS_OPTIONS": ("--loss-region graspable", "further train-heads options of the demo"),
     "GRASPNET_ROOT": (None, "the folder holding GraspNet-1B's scenes/ (see docs/reproduce.md)"),
     "OCID_ROOT": (None, "the folder holding OCID-grasp's data_split/"),
     "SAM_CKPT": (None, "the path of sam_vit_h_4b8939.pth"),
@@ -127,20 +128,19 @@ def _demo(v: Mapping[str, str], prefix: str = "") -> list[Step]:
     root, cache = f"{v['DEMO_DIR']}/graspnet", f"{v['DEMO_DIR']}/cache"
     d = ("graspnet", "--root", root, "--cache", cache)
     episodes = v["DEMO_EPISODES"]
-    score = [("score", *d, "--split", "train", "--shots", "1", "--episodes", "120")]
-    for k in ("1", "5"):
-        score += [("score", *d, "--split", "10i", "--fold", f, "--shots", k, "--episodes", episodes) for f in "0123"]
-        score += [("score", *d, "--split", s, "--shots", k, "--episodes", episodes) for s in ("similar", "novel")]
+    score = [("score", *d, "--split", "train", "--shots", "1", "--episodes", v["DEMO_TRAIN_EPISODES"])]
+    score += [("score", *d, "--split", "10i", "--fold", "all", "--shots", "1,5", "--episodes", episodes)]
+    score += [("score", *d, "--split", s, "--shots", "1,5", "--episodes", episodes) for s in ("similar", "novel")]
     heads = CacheLayout(Path(cache), "graspnet", "kinect").run("classic", "handcrafted").heads(HeadsKey("cpu"))
     evaluate = [("evaluate", *d, "--split", "10i", "--fold", "all", "--shots", "1,5")]
     evaluate += [("evaluate", *d, "--split", s, "--shots", "1,5", "--heads", str(heads)) for s in ("similar", "novel")]
-    synth = ("synth", root, "--scenes", v["DEMO_SCENES"], "--frames", v["DEMO_FRAMES"], "--classes", "8",
+    synth = ("synth", root, "--scenes", v["DEMO_SCENES"], "--frames", v["DEMO_FRAMES"], "--classes", v["DEMO_CLASSES"],
              "--size", v["DEMO_SIZE"], "--seed", "0")  # fmt: skip
     return _steps(prefix, [
         ("synth", [synth]),
         ("propose", [("propose", *d)]),
         ("score", score),
-        ("train-heads", [("train-heads", *d, "--preset", "cpu", "--epochs", v["DEMO_HEADS_EPOCHS"])]),
+        ("train-heads", [("train-heads", *d, "--preset", "cpu", "--epochs", v["DEMO_EPOCHS"], *v["DEMO_HEADS_OPTIONS"].split())]),
         ("evaluate", evaluate),
     ])  # fmt: skip
 

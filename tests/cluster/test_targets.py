@@ -58,7 +58,7 @@ def test_paper_chains():
 def test_variables_come_from_set_then_environment_then_default():
     demo = build_target("demo", {"DEMO_DIR": "/x"}, environ={"DEMO_DIR": "/env", "DEMO_EPISODES": "9"})
     assert demo.variables["DEMO_DIR"] == "/x" and demo.variables["DEMO_EPISODES"] == "9"
-    assert demo.variables["DEMO_SCENES"] == "8"
+    assert demo.variables["DEMO_SCENES"] == "16"
     assert demo.step("propose").commands == (("propose", "graspnet", "--root", "/x/graspnet", "--cache", "/x/cache"),)
     with pytest.raises(ConfigError, match="GRASPNET_ROOT is not set: the folder holding GraspNet-1B"):
         build_target("graspnet10i", {"SAM_CKPT": "s", "PMF_CKPT": "p"}, environ={})

@@ -34,8 +34,8 @@ SHARDS = 4
 # 128 frames (32 a shard: a shard writes its first chunk after 16), small images, few episodes, one
 # epoch: minutes, not the demo's quarter hour
 FRAMES_PER_SHARD = 32
-SMALL = {"DEMO_DIR": "demo", "DEMO_SCENES": "8", "DEMO_FRAMES": "16", "DEMO_SIZE": "160x120",
-         "DEMO_EPISODES": "5", "DEMO_HEADS_EPOCHS": "1"}  # fmt: skip
+SMALL = {"DEMO_DIR": "demo", "DEMO_SCENES": "8", "DEMO_FRAMES": "16", "DEMO_CLASSES": "8", "DEMO_SIZE": "160x120",
+         "DEMO_EPISODES": "5", "DEMO_TRAIN_EPISODES": "120", "DEMO_EPOCHS": "1"}  # fmt: skip
 TIMEOUT = 1200  # seconds a run may take on a loaded 2-core machine
 
 
