@@ -118,14 +118,18 @@ def test_support_sets(scene, tmp_path):
     image, mask = supports[c].split(":")
     result = invoke("support", "add", "thing", image, "--mask", mask, "--supports-dir", tmp_path)
     assert result.exit_code == 0, result.output
-    ys, xs = np.nonzero(cv2.imread(mask, cv2.IMREAD_GRAYSCALE))
+    assert load_supports("thing", tmp_path)[0].mask.sum() == (cv2.imread(mask, 0) > 0).sum()
+    # A second picture, boxed: the query frame's view of the class (the same picture and mask
+    # again would add nothing: a rerun after a kill must not duplicate a support).
+    instance = min(i for i, k in query.instance_classes.items() if k == c)
+    truth = query.instance_mask(instance)
+    ys, xs = np.nonzero(truth)
     box = f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}"
-    result = invoke("support", "add", "thing", image, "--box", box, "--supports-dir", tmp_path)
+    result = invoke("support", "add", "thing", folder / "rgb.png", "--box", box, "--supports-dir", tmp_path)
     assert result.exit_code == 0 and "2 picture(s)" in result.output
     loaded = load_supports("thing", tmp_path)
-    assert len(loaded) == 2 and loaded[0].mask.sum() == (cv2.imread(mask, 0) > 0).sum()
+    assert len(loaded) == 2
     # without SAM the box becomes a GrabCut mask: the object, not the whole rectangle
-    truth = cv2.imread(mask, 0) > 0
     box_area = (xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1)
     iou = (loaded[1].mask & truth).sum() / (loaded[1].mask | truth).sum()
     assert iou >= 0.8 and (truth.sum() == box_area or loaded[1].mask.sum() < box_area), iou

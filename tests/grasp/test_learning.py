@@ -85,7 +85,9 @@ def train_boxes(out, epochs: int = EPOCHS, n_frames: int = 96, **options) -> Hea
 
 
 @pytest.fixture(scope="module")
-def box_heads(tmp_path_factory):
+def box_heads(tmp_path_factory, one_thread):
+    # one torch thread: the trained weights (and so the figures asserted) do not depend on the
+    # runner's core count
     return train_boxes(tmp_path_factory.mktemp("boxes") / "heads.pt", **RECIPE)
 
 
