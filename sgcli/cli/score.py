@@ -83,7 +83,8 @@ def score(
             CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
             force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
         )  # fmt: skip
-        label = "" if len(runs) == 1 else f"fold {run_fold}, {run_shots}-shot: "
+        fold_part = "" if run_fold is None else f"fold {run_fold}, "  # an unfolded split has none
+        label = "" if len(runs) == 1 else f"{fold_part}{run_shots}-shot: "
         if calibrate:
             with progress_bar(f"embed {embedder}") as progress:
                 result = run_calibration(request, progress)
