@@ -420,6 +420,24 @@ class StepStatus:
     detail: str  # the scheduler's states of its latest job
 
 
+def job_state(jobs: list[tuple[str, str]], working: bool, before: list[str]) -> str:
+    """``active`` or ``stopped``: a submitted, unfinished step from its jobs' (state, reason).
+
+    Active when one of its jobs runs (or pends for a reason of its own), when it waits while
+    another job of the submission runs, or when it pends on a dependency whose steps all
+    finished or still run (``before``: their states): SLURM releases a dependent job at its
+    next scheduling pass, so just after a step completes the next one still reads
+    ``PENDING(Dependency)``. Stopped otherwise: failed, cancelled, or waiting on a step that
+    stopped.
+    """
+    if any(_working(s) or (working and s[0] in ACTIVE) for s in jobs):
+        return "active"
+    released = all(b in ("done", "active") for b in before)
+    if released and any(s == ("PENDING", "Dependency") for s in jobs):
+        return "active"
+    return "stopped"
+
+
 def status(submission: Submission) -> list[StepStatus]:
     """Each step: ``done`` (its marker), ``active`` (running, or waiting on a step that runs),
     ``stopped`` (failed, cancelled, or waiting on a step that stopped) or ``not submitted``."""
@@ -427,6 +445,7 @@ def status(submission: Submission) -> list[StepStatus]:
     final = accounting(submission.latest_jobs())
     working = any(_working(s) for s in held.values())
     out = []
+    state_of: dict[str, str] = {}
     for step in submission.steps:
         todo = submission.unfinished(step)
         latest = step.jobs[-1]["id"] if step.jobs else None
@@ -438,10 +457,9 @@ def status(submission: Submission) -> list[StepStatus]:
             state = "done"
         elif not step.jobs:
             state = "not submitted"
-        elif any(_working(s) or (working and s[0] in ACTIVE) for s in mine.values()):
-            state = "active"  # running, or waiting on a step that still runs
         else:
-            state = "stopped"
+            state = job_state(list(mine.values()), working, [state_of.get(a, "done") for a in step.after])
+        state_of[step.name] = state
         unfinished = list(todo) if isinstance(todo, list) else []
         n = len(step.tasks) if step.tasks is not None else None
         out.append(StepStatus(step.name, step.stage, state, None if n is None else n - len(unfinished), n,

@@ -121,3 +121,16 @@ def test_sigterm_becomes_an_exit_143_inside_the_block():
             raise AssertionError("SIGTERM did not stop the block")
     assert stopped.value.code == 143
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+
+
+def test_a_step_pending_on_finished_steps_is_active_not_stopped():
+    from sgcli.cluster.slurm import job_state
+
+    # just after `score` completes, `train-heads` still reads PENDING(Dependency): not stopped
+    assert job_state([("PENDING", "Dependency")], working=False, before=["done"]) == "active"
+    # the step before it stopped (failed, cancelled): it never runs
+    assert job_state([("PENDING", "Dependency")], working=False, before=["stopped"]) == "stopped"
+    assert job_state([("PENDING", "DependencyNeverSatisfied")], working=False, before=["done"]) == "stopped"
+    assert job_state([("RUNNING", "None")], working=True, before=["done"]) == "active"
+    assert job_state([("PENDING", "Priority")], working=False, before=["done"]) == "active"
+    assert job_state([("PENDING", "Dependency")], working=True, before=["active"]) == "active"
