@@ -28,6 +28,7 @@ from sgcli.cluster.targets import build_target
 from sgcli.store.atomic import partial_path
 from sgcli.store.candidates import CandidateStore
 from sgcli.store.layout import CacheLayout
+from sgcli.store.sources import STAT_COLUMN
 
 REPO = Path(__file__).resolve().parents[2]
 SHARDS = 4
@@ -116,6 +117,8 @@ def same_h5(a: Path, b: Path, workdirs: tuple[Path, Path]) -> list[str]:
                         diffs.append(f"{b}: attr {name}/{key} differs")
                 elif not _equal(attrs_a[key], attrs_b[key]):
                     diffs.append(f"{b}: attr {name}/{key} differs")
+            if name == STAT_COLUMN:
+                continue  # path, size and mtime of the frame's files: each run generated its own
             if isinstance(fa[name or "/"], h5py.Dataset) and not _equal(fa[name][()], fb[name][()]):
                 diffs.append(f"{b}: {name} differs")
     return diffs
