@@ -167,13 +167,7 @@ def _block(layer, queries, keys, query_pe, key_pe):
     The official block adds it twice, before each cross attention; ``keys``
     does not change in between, so the two sums are the same bits.
     """
-    if layer.skip_first_layer_pe:
-        queries = layer.self_attn(q=queries, k=queries, v=queries)
-    else:
-        q = queries + query_pe
-        attn_out = layer.self_attn(q=q, k=q, v=queries)
-        queries = queries + attn_out
-    queries = layer.norm1(queries)
+    queries = _self_attention(layer, queries, query_pe)
 
     q = queries + query_pe
     k = keys + key_pe
@@ -192,19 +186,23 @@ def _block(layer, queries, keys, query_pe, key_pe):
     return queries, keys
 
 
-def _first_block(layer, queries, keys_shared, query_pe, key_pe, batch):
-    """``TwoWayAttentionBlock.forward`` for a block whose keys are the same for all prompts.
-
-    ``keys_shared`` and ``key_pe`` are (copies, HW, C), both the same for
-    all prompts.
-    """
+def _self_attention(layer, queries, query_pe):
+    """The block's first part, on the prompt tokens only: the same ops as the official block."""
     if layer.skip_first_layer_pe:
         queries = layer.self_attn(q=queries, k=queries, v=queries)
     else:
         q = queries + query_pe
         attn_out = layer.self_attn(q=q, k=q, v=queries)
         queries = queries + attn_out
-    queries = layer.norm1(queries)
+    return layer.norm1(queries)
+
+def _first_block(layer, queries, keys_shared, query_pe, key_pe, batch):
+    """``TwoWayAttentionBlock.forward`` for a block whose keys are the same for all prompts.
+
+    ``keys_shared`` and ``key_pe`` are (copies, HW, C), both the same for
+    all prompts.
+    """
+    queries = _self_attention(layer, queries, query_pe)
 
     q = queries + query_pe
     k_shared = keys_shared + key_pe
