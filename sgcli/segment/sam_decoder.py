@@ -172,12 +172,7 @@ def _block(layer, queries, keys, query_pe, key_pe):
     q = queries + query_pe
     k = keys + key_pe
     attn_out = layer.cross_attn_token_to_image(q=q, k=k, v=keys)
-    queries = queries + attn_out
-    queries = layer.norm2(queries)
-
-    mlp_out = layer.mlp(queries)
-    queries = queries + mlp_out
-    queries = layer.norm3(queries)
+    queries = _token_mlp(layer, queries, attn_out)
 
     q = queries + query_pe
     attn_out = layer.cross_attn_image_to_token(q=k, k=q, v=queries)
@@ -196,6 +191,13 @@ def _self_attention(layer, queries, query_pe):
         queries = queries + attn_out
     return layer.norm1(queries)
 
+
+def _token_mlp(layer, queries, attn_out):
+    """The block's middle part: the token-to-image result added, then the MLP (official order)."""
+    queries = layer.norm2(queries + attn_out)
+    return layer.norm3(queries + layer.mlp(queries))
+
+
 def _first_block(layer, queries, keys_shared, query_pe, key_pe, batch):
     """``TwoWayAttentionBlock.forward`` for a block whose keys are the same for all prompts.
 
@@ -212,12 +214,7 @@ def _first_block(layer, queries, keys_shared, query_pe, key_pe, batch):
         k=_shared_projection(layer.cross_attn_token_to_image.k_proj, k_shared, batch),
         v=_shared_projection(layer.cross_attn_token_to_image.v_proj, keys_shared, batch),
     )
-    queries = queries + attn_out
-    queries = layer.norm2(queries)
-
-    mlp_out = layer.mlp(queries)
-    queries = queries + mlp_out
-    queries = layer.norm3(queries)
+    queries = _token_mlp(layer, queries, attn_out)
 
     q = queries + query_pe
     attn_out = _attend(
