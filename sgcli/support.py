@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sgcli.datasets.imageio import read_rgb, write_png
+from sgcli.datasets.imageio import imread_quietly, read_rgb, write_png
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.store.atomic import check_writable
 from sgcli.structures.supports import SupportPicture
@@ -108,7 +108,7 @@ def read_mask(path: Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: mask file not found")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = imread_quietly(path, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DataError(f"{path}: not a readable image; pass a png mask (non-zero = target)")
     if image.ndim == 3:

@@ -1,7 +1,20 @@
-"""Reading dataset images with checks that turn bad files into one clear line."""
+"""Reading dataset images with checks that turn bad files into one clear line.
+
+OpenCV decodes pngs with libpng, whose default handlers print ``libpng error: ...`` (a damaged
+file) or ``libpng warning: ...`` (e.g. an incorrect sRGB profile in a file that reads fine)
+straight to file descriptor 2, before sgcli's own one line. :func:`imread_quietly` keeps those
+lines off the terminal: the damaged file becomes sgcli's ``DataError``, and the warnings about
+readable files say nothing the user can act on.
+"""
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -9,12 +22,59 @@ import numpy as np
 
 from sgcli.errors import DataError
 
+_quiet_lock = threading.Lock()
+_quiet_readers = 0  # reads inside the redirection: the first one opens it, the last one closes it
+_quiet_saved: tuple[int, object] | None = None  # the real descriptor 2 and the file standing in
+
+
+@contextmanager
+def _libpng_quiet() -> Iterator[None]:
+    """Descriptor 2 into a temporary file while OpenCV decodes; then back, and every captured
+    line that is not libpng's written out (another thread's output is delayed, never lost).
+
+    Threads decode at once (the instance index reads labels in a pool), so the redirection is
+    counted: it opens with the first reader and closes with the last one.
+    """
+    global _quiet_readers, _quiet_saved
+    with _quiet_lock:
+        if _quiet_readers == 0:
+            try:
+                sys.stderr.flush()
+                capture = tempfile.TemporaryFile()
+                saved = os.dup(2)
+                os.dup2(capture.fileno(), 2)
+                _quiet_saved = (saved, capture)
+            except (OSError, ValueError):  # no descriptor 2 to borrow: this read prints as is
+                _quiet_saved = None
+        _quiet_readers += 1
+    try:
+        yield
+    finally:
+        with _quiet_lock:
+            _quiet_readers -= 1
+            if _quiet_readers == 0 and _quiet_saved is not None:
+                saved, capture = _quiet_saved
+                _quiet_saved = None
+                os.dup2(saved, 2)
+                os.close(saved)
+                capture.seek(0)
+                kept = [line for line in capture.read().splitlines(keepends=True) if not line.startswith(b"libpng ")]
+                capture.close()
+                if kept:
+                    os.write(2, b"".join(kept))
+
+
+def imread_quietly(path: Path, flags: int) -> np.ndarray | None:
+    """``cv2.imread`` without libpng's own lines on stderr (None for an unreadable file)."""
+    with _libpng_quiet():
+        return cv2.imread(str(path), flags)
+
 
 def _read(path: Path, flags: int) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: file not found; check the dataset root and its layout")
-    image = cv2.imread(str(path), flags)
+    image = imread_quietly(path, flags)
     if image is None:
         raise DataError(f"{path}: not a readable image; re-extract or replace the file")
     return image

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from sgcli._registry import checked_builders, select_options
-from sgcli.errors import ConfigError
+from sgcli.errors import ConfigError, check_number
 from sgcli.fewshot.base import Embedder
 
 
@@ -102,4 +102,7 @@ def build_embedder(name: str, **options) -> Embedder:
     """
     if name not in EMBEDDERS:
         raise ConfigError(f"unknown embedder {name!r}; choose one of {', '.join(EMBEDDERS)}")
+    # The CLI passes --batch-size to every embedder; one that does not batch (handcrafted)
+    # drops it, but a value out of range is refused whichever backend runs, as VitConfig does.
+    check_number("--batch-size", options.get("batch_size"), minimum=1, integer=True)
     return EMBEDDERS[name](**select_options("embedder", name, EMBEDDERS, options))

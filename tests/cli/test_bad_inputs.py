@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,23 @@ HEADS = f"{RUN}/heads-cpu.pt"
 
 def invoke(ws: Path, args: list) -> object:
     return runner.invoke(app, ["--quiet", *[str(a).replace("WS", str(ws)) for a in args]])
+
+
+#: warnings Python's default filters hide from a command-line run (``python -m sgcli``)
+HIDDEN_BY_DEFAULT = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
+
+
+def invoke_as_a_user_sees_it(ws: Path, args: list, capfd) -> tuple[object, list[str]]:
+    """``invoke``, and every line a terminal would show on stderr: the CLI's own lines, what C
+    libraries (libpng) wrote to file descriptor 2, and the Python warnings a command-line run
+    prints (CliRunner captures neither of the last two)."""
+    capfd.readouterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = invoke(ws, args)
+    library = capfd.readouterr().err.strip().splitlines()
+    python = [f"{w.category.__name__}: {w.message}" for w in caught if not issubclass(w.category, HIDDEN_BY_DEFAULT)]
+    return result, [*result.stderr.strip().splitlines(), *library, *python]
 
 
 @pytest.fixture(scope="module")
@@ -121,6 +139,19 @@ def write(rel: str, content: bytes | str):
         path = ws / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(content.encode() if isinstance(content, str) else content)
+
+    return damage
+
+
+def corrupt_png(source: str, rel: str | None = None):
+    """``source`` (a png of the workspace) with bytes of its image data overwritten, at ``rel``
+    (default: in place): libpng fails on it and, left alone, prints its own ``libpng error``."""
+
+    def damage(ws: Path) -> None:
+        data = bytearray((ws / source).read_bytes())
+        start = data.index(b"IDAT") + 4 + 2  # past the chunk type and the zlib header
+        data[start : start + 16] = bytes(16)
+        (ws / (rel or source)).write_bytes(bytes(data))
 
     return damage
 
@@ -251,6 +282,8 @@ def number_cases() -> list[Case]:
         ("score-shots-zero", SCORE, "--shots", 0, "--shots"),
         ("score-episodes-negative", SCORE, "-n", -5, "--episodes"),
         ("score-threshold-above-one", [*SCORE, "--multi-instance"], "--threshold", 2, "--threshold"),
+        ("score-batch-size-zero", SCORE, "--batch-size", 0, "--batch-size"),
+        ("score-batch-size-negative", SCORE, "--batch-size", -4, "--batch-size"),
         ("score-crop-margin-negative", SCORE, "--crop-margin", -0.5, "--crop-margin"),
         ("evaluate-shots-zero", EVALUATE, "--shots", "0", "--shots"),
         ("grasp-threshold-above-one", GRASP, "--threshold", 5, "--threshold"),
@@ -332,6 +365,10 @@ def cases() -> list[Case]:
         Case("grasp-intrinsics-zero-focal", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP,
              write("K.json", '{"fx": 0, "fy": 0, "cx": 48, "cy": 36}'), needle="K.json"),  # fmt: skip
         Case("grasp-rgb-not-an-image", "dataset", swap(GRASP, "--rgb", "WS/x.png"), GRASP, write("x.png", "text"), needle="x.png"),
+        Case("grasp-rgb-png-corrupt", "dataset", swap(GRASP, "--rgb", "WS/c.png"), GRASP, corrupt_png(f"ds/{FRAME}/rgb/0000.png", "c.png"), needle="c.png"),
+        Case("grasp-depth-png-corrupt", "dataset", swap(GRASP, "--depth", "WS/c.png"), GRASP, corrupt_png(f"ds/{FRAME}/depth/0000.png", "c.png"), needle="c.png"),
+        Case("propose-rgb-png-corrupt", "dataset", PROPOSE + ["--force"], None, corrupt_png(f"ds/{FRAME}/rgb/0001.png"), restore("ds"), "0001.png"),
+        Case("score-label-png-corrupt", "dataset", SCORE, None, corrupt_png(f"ds/{FRAME}/label/0001.png"), restore("ds"), "0001.png", updates_index=True),
         Case("propose-rgb-not-an-image", "dataset", PROPOSE + ["--force"], None, write(f"ds/{FRAME}/rgb/0001.png", "text"), restore("ds"), "0001.png"),
     ]
     support_sets = [
@@ -342,6 +379,11 @@ def cases() -> list[Case]:
         Case("grasp-support-pictures-not-a-list", "supports", GRASP, None,
              write("supports/mug/support.json", '{"pictures": {"image": "000.png"}}'), restore("supports"), "pictures"),  # fmt: skip
         Case("grasp-support-mask-missing", "supports", swap(GRASP, "--support", f"WS/ds/{FRAME}/rgb/0000.png:WS/none.png"), GRASP, needle="none.png"),
+        Case("grasp-support-picture-png-corrupt", "supports", GRASP, None, corrupt_png("supports/mug/000.png"), restore("supports"), "000.png"),
+        Case("grasp-support-mask-png-corrupt", "supports", swap(GRASP, "--support", f"WS/ds/{FRAME}/rgb/0000.png:WS/c.png"), GRASP,
+             corrupt_png("mask.png", "c.png"), needle="c.png"),  # fmt: skip
+        Case("add-picture-png-corrupt", "supports", ADD, None, corrupt_png(f"ds/{FRAME}/rgb/0001.png"), restore("ds"), "0001.png"),
+        Case("add-mask-png-corrupt", "supports", swap(ADD, "--mask", "WS/c.png"), ADD, corrupt_png("mask.png", "c.png"), needle="c.png"),
         Case("add-mask-empty-file", "supports", swap(ADD, "--mask", "WS/small.png"), ADD, write("small.png", b""), needle="small.png"),
     ]
     return cache_cases + unwritable + checkpoints + dataset_files + support_sets + number_cases()
@@ -359,7 +401,7 @@ def test_the_corpus_covers_every_kind_and_command():
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
-def test_bad_input(workspace, tmp_path, case):
+def test_bad_input(workspace, tmp_path, capfd, case):
     ws = tmp_path / "ws"
     shutil.copytree(workspace, ws, symlinks=True)
     PRISTINE[:] = [workspace]
@@ -367,8 +409,7 @@ def test_bad_input(workspace, tmp_path, case):
         case.damage(ws)
     skip = "cache/index" if case.updates_index else None
     before = tree(ws, skip)
-    result = invoke(ws, case.bad)
-    lines = result.stderr.strip().splitlines()
+    result, lines = invoke_as_a_user_sees_it(ws, case.bad, capfd)
     assert result.exit_code == 2, (result.exit_code, result.output, repr(result.exception))
     assert len(lines) == 1 and lines[0].startswith("error: "), lines
     assert "Traceback" not in result.output
