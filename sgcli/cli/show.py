@@ -24,12 +24,14 @@ from sgcli.cli.options import (
     SplitFileOpt,
     SupportModeOpt,
 )
+from sgcli.datasets.base import IMAGE_FILES
 from sgcli.datasets.imageio import check_image_suffix
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError, SgcliError
 from sgcli.report import episode_details, episode_row, save_image
 from sgcli.store.atomic import check_writable
-from sgcli.store.episodes import read_episodes
+from sgcli.store.candidates import open_candidates
+from sgcli.store.episodes import check_episodes_sources, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 
 
@@ -106,7 +108,11 @@ def show(
         evaluated = _evaluated_row(paths, key, results, episode, row)
         if evaluated is not None:
             row.update({k: evaluated[k] for k in ("grasp", "a_sem", "a_sem_gr") if k in evaluated})
-    details = episode_details(reader, paths, row, heads, device, seed=seed)
+    # The caches' fingerprints, as evaluate checks them: a query frame whose files changed since
+    # `propose`, or episodes scored from other candidates, would draw another scene's masks.
+    with open_candidates(paths.candidates, reader.sources(IMAGE_FILES), [row["query"]]) as candidates:
+        check_episodes_sources(episodes_file, scored, candidates.table)
+        details = episode_details(reader, paths, row, heads, device, candidates=candidates, seed=seed)
     path = save_image(out, details.figure(scale, seed))
     image_h, image_w = details.frame.height, details.frame.width
     console.print(

@@ -23,8 +23,10 @@ the same seed gives the same episodes whatever order the index was built in.
 
 from __future__ import annotations
 
+import copy
 from collections import defaultdict
-from dataclasses import replace
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +47,19 @@ def sample_episodes(
     seed: int,
     protocol: EpisodeProtocol = EpisodeProtocol(),
 ) -> list[Episode]:
-    """Draw episodes from the frames of ``index``.
+    """The episodes of :func:`draw_episodes` as a list (held in memory: about 2 KB an episode)."""
+    return list(draw_episodes(index, classes, shots, n, seed, protocol))
+
+
+def draw_episodes(
+    index: InstanceIndex,
+    classes: tuple[int, ...] | None,
+    shots: int,
+    n: int | None,
+    seed: int,
+    protocol: EpisodeProtocol = EpisodeProtocol(),
+) -> EpisodeDraw:
+    """Draw episodes from the frames of ``index`` (lazily: :class:`EpisodeDraw`).
 
     Args:
         index: instances of the split's frames (query and support pool).
@@ -104,14 +118,48 @@ def sample_episodes(
     else:
         cycles = -(-n // len(usable))
         order = np.concatenate([rng.permutation(len(usable)) for _ in range(cycles)])[:n]
+    return EpisodeDraw(usable, order, rng.bit_generator.state, shots, protocol.support_mode)
 
-    episodes = []
-    for i in order:
-        key, class_id, pool = usable[i]
-        episodes.append(
-            Episode(key, class_id, _draw_supports(rng, pool, shots, protocol.support_mode))
-        )
-    return episodes
+
+@dataclass(frozen=True)
+class EpisodeDraw:
+    """Seeded episodes drawn one at a time, in order, without holding them.
+
+    The (query, class) order is drawn up front (8 bytes an episode); each episode's supports
+    are drawn from the generator's state after it as the episode is reached, so iterating
+    gives the episodes :func:`sample_episodes` lists, however often and in whatever chunks.
+    """
+
+    usable: list[tuple[str, int, list[tuple[str, int]]]]
+    order: np.ndarray
+    state: dict  # the generator's state once the order was drawn
+    shots: int
+    support_mode: str
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+    def queries(self) -> set[str]:
+        """The query frames of the episodes (known before any support is drawn)."""
+        return {self.usable[i][0] for i in np.unique(self.order).tolist()}
+
+    def __iter__(self) -> Iterator[Episode]:
+        rng = np.random.default_rng()
+        rng.bit_generator.state = copy.deepcopy(self.state)
+        for i in self.order.tolist():
+            key, class_id, pool = self.usable[i]
+            yield Episode(key, class_id, _draw_supports(rng, pool, self.shots, self.support_mode))
+
+    def chunks(self, size: int) -> Iterator[list[Episode]]:
+        """The episodes in lists of ``size`` (the last one shorter)."""
+        chunk = []
+        for episode in self:
+            chunk.append(episode)
+            if len(chunk) == size:
+                yield chunk
+                chunk = []
+        if chunk:
+            yield chunk
 
 
 def skipped_pairs(
@@ -196,7 +244,23 @@ def split_episodes(
     min_area: float | None = None,
     progress: Progress | None = None,
 ) -> list[Episode]:
-    """Episodes of a dataset split: index its frames (cached), then sample."""
+    """Episodes of a dataset split as a list (:func:`draw_split_episodes` held in memory)."""
+    return list(draw_split_episodes(dataset, split, fold, shots, n, seed, cache_dir, support_mode, min_area, progress))
+
+
+def draw_split_episodes(
+    dataset: Dataset,
+    split: str,
+    fold: int | None,
+    shots: int,
+    n: int | None,
+    seed: int,
+    cache_dir: Path | None,
+    support_mode: str | None = None,
+    min_area: float | None = None,
+    progress: Progress | None = None,
+) -> EpisodeDraw:
+    """Episodes of a dataset split: index its frames (cached), then draw them lazily."""
     spec = dataset.split_spec(split, fold)
     refs = dataset.frame_refs(split, fold)
     index = build_index(dataset, refs, cache_dir, progress)
@@ -204,7 +268,7 @@ def split_episodes(
     changes = {
         k: v for k, v in (("support_mode", support_mode), ("min_area", min_area)) if v is not None
     }
-    return sample_episodes(index, spec.classes, shots, n, seed, replace(protocol, **changes))
+    return draw_episodes(index, spec.classes, shots, n, seed, replace(protocol, **changes))
 
 
 def negative_episodes(episodes: list[Episode], index: InstanceIndex, seed: int) -> list[Episode]:

@@ -2,7 +2,9 @@
 
 Schema ``sgcli.heads/1``: a ``torch.save`` dict of plain types and tensors (so it loads
 with ``weights_only=True``): ``schema``, ``version``, ``preset``, ``bins``, ``dataset``,
-``heatmap``, ``state`` (head -> state dict), ``optimizer``, ``epochs``, ``losses``.
+``heatmap``, ``state`` (head -> state dict), ``optimizer``, ``epochs``, ``losses``, and
+``trained_on`` (:func:`trained_on`: the dataset root and a fingerprint of the first training
+frames; absent from checkpoints written before it, which are never warned about).
 Inference (``sgcli.grasp.predict``) needs only this module, not training.
 """
 
@@ -17,10 +19,21 @@ from torch import nn
 
 from sgcli import __version__
 from sgcli.errors import SgcliError
+from sgcli.store.sources import FrameSources, sources_digest
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.heads import HeadsPreset, build_head
 
 SCHEMA = "sgcli.heads/1"
+#: training frames whose contents the checkpoint fingerprints (the first ones, sorted by key):
+#: enough to tell a copy of the training data from other data, cheap to hash again
+FINGERPRINTED_FRAMES = 32
+
+
+def trained_on(sources: FrameSources, keys) -> dict:
+    """What the heads were trained on, as the checkpoint records it: the dataset root and the
+    content fingerprint (``sgcli.store.sources``) of the first training frames."""
+    frames = sorted(set(keys))[:FINGERPRINTED_FRAMES]
+    return {"root": str(sources.root), "frames": frames, "sources": sources_digest(frames, sources.content)}
 
 
 def _check_preset(preset: HeadsPreset) -> None:
@@ -60,6 +73,8 @@ class HeadsCheckpoint:
     #: augmentation; checkpoints written before these options read as the rules of then
     targets: dict = field(default_factory=lambda: {"patch": "sgcli", "maps": "target", "selection": "top"})
     augmentation: str = "flip"
+    #: :func:`trained_on` of the training data ({} in checkpoints written before it)
+    trained_on: dict = field(default_factory=dict)
 
     def n_classes(self, head: str) -> int:
         return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
@@ -93,6 +108,7 @@ class HeadsCheckpoint:
                 "loss_region": self.loss_region,
                 "targets": self.targets,
                 "augmentation": self.augmentation,
+                "trained_on": self.trained_on,
             },
             tmp,
         )
@@ -141,6 +157,7 @@ class HeadsCheckpoint:
                 data.get("loss_region", "all"),
                 data.get("targets", {"patch": "sgcli", "maps": "target", "selection": "top"}),
                 data.get("augmentation", "flip"),
+                dict(data.get("trained_on", {})),
             )
             for head in checkpoint.state:
                 checkpoint.model(head)  # the weights fit the preset's architecture
@@ -149,6 +166,34 @@ class HeadsCheckpoint:
             why = why if len(why) <= 160 else why[:157].rsplit(" ", 1)[0] + " ..."
             raise SgcliError(f"{path}: heads checkpoint with unusable contents ({why}); {fix}") from None
         return checkpoint
+
+    def other_data(self, path: Path, dataset_name: str, sources: FrameSources) -> str | None:
+        """One line when the heads were trained on other data than ``sources``' dataset, else None.
+
+        Same root: the same data. Another root holding the training frames with the same
+        contents (a copy or a move): the same data. Otherwise (heads of a synthetic set used on
+        real frames, of another copy of the dataset) the line says so; using them is legitimate
+        (docs/grasp.md), so this is a warning, not an error. Checkpoints without ``trained_on``
+        (written before it) say nothing.
+        """
+        recorded = self.trained_on
+        if not recorded or str(recorded.get("root")) == str(sources.root):
+            return None
+        frames = [str(k) for k in recorded.get("frames", [])]
+
+        def content(key: str) -> bytes | None:
+            try:
+                return sources.content(key)
+            except (SgcliError, OSError, KeyError, ValueError):  # a frame this dataset does not have
+                return None
+
+        if frames and sources_digest(frames, content) == recorded.get("sources"):
+            return None
+        return (
+            f"{path}: heads trained on {self.dataset} at {recorded.get('root')}, used on {dataset_name} at "
+            f"{sources.root} (other frames): fine for heads meant to transfer; for heads of this data "
+            f"run `sgcli train-heads {dataset_name} --root {sources.root}`"
+        )
 
     def warning(self) -> str | None:
         """One line when a head collapsed (its output does not depend on the input), else None."""

@@ -225,6 +225,7 @@ def train_heads(
     rules: TargetRules = TargetRules(),
     augmentation: str = "fsg",
     upsample: str | None = None,
+    trained_on: dict | None = None,
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
 
@@ -238,6 +239,7 @@ def train_heads(
     best; ``best``), and a kept head that collapsed is marked in ``checkpoint.collapsed``.
     ``rules`` (``sgcli.grasp.targets.TargetRules``), ``augmentation`` (``AUGMENTATIONS``) and
     ``upsample`` (None: the preset's) are recorded; a checkpoint is resumed only with the same.
+    ``trained_on`` (``sgcli.grasp.checkpoint.trained_on``) is recorded as given.
     """
     preset = get_preset(preset_name, upsample)
     if augmentation not in AUGMENTATIONS:
@@ -266,6 +268,8 @@ def train_heads(
             raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
     else:
         checkpoint = HeadsCheckpoint(preset, bins, dataset_name, heatmap)
+    if trained_on is not None:
+        checkpoint.trained_on = trained_on
     if keep not in KEEP:
         raise ConfigError(f"unknown --keep {keep!r}; choose {' or '.join(KEEP)}")
     if loss_region not in LOSS_REGIONS:

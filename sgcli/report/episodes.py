@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sgcli.datasets.base import Dataset
+from sgcli.datasets.base import IMAGE_FILES, Dataset
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.metrics.segmentation import mask_iou
@@ -265,7 +265,8 @@ def episode_details(
     Args:
         heads: a heads checkpoint path, a ``HeadsCheckpoint``, a :class:`~sgcli.grasp.predict.GraspPredictor` or None
             (use the row's ``grasp`` if it has one).
-        candidates: an open candidates file (default: open ``paths.candidates`` for this call).
+        candidates: an open candidates file (default: open ``paths.candidates`` for this call, refusing
+            a query frame whose files changed since `propose`, ``sgcli.store.sources``).
         iou_mode: A_semGR's rectangle IoU, ``exact`` or ``raster`` (as ``evaluate --iou-mode``).
     """
     from sgcli.metrics.grasping import grasp_hits
@@ -274,7 +275,7 @@ def episode_details(
         row = episode_row(*row)
     row = dict(row)
     if candidates is None:
-        with open_candidates(paths.candidates) as store:
+        with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), [row["query"]]) as store:
             return episode_details(
                 dataset, paths, row, heads, device, candidates=store, iou_mode=iou_mode, seed=seed
             )

@@ -22,6 +22,7 @@ Every figure can be recomputed from the per-episode file it writes.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -32,7 +33,7 @@ import numpy as np
 from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, skipped_pairs
 from sgcli.datasets.index import build_index
-from sgcli.errors import ConfigError, check_number
+from sgcli.errors import ConfigError, check_number, warn
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
@@ -41,7 +42,7 @@ from sgcli.metrics.coco import CocoCollector, coco_metrics
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator
 from sgcli.report.tables import markdown_report, mean_over_folds, run_name
-from sgcli.store.atomic import atomic_write_text, check_writable
+from sgcli.store.atomic import atomic_text_lines, atomic_write_text, check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
 from sgcli.store.episodes import check_episodes_sources, read_episodes
@@ -86,12 +87,15 @@ class EvaluateRequest:
         if self.out is not None:
             check_writable(self.out, "--out")
         if self.heads is not None:
-            trained_on = HeadsCheckpoint.load(self.heads).dataset
-            if trained_on and trained_on != self.dataset.name:
+            heads = HeadsCheckpoint.load(self.heads)
+            if heads.dataset and heads.dataset != self.dataset.name:
                 raise ConfigError(
-                    f"{self.heads}: heads trained on {trained_on}, not {self.dataset.name}; pass heads "
+                    f"{self.heads}: heads trained on {heads.dataset}, not {self.dataset.name}; pass heads "
                     f"trained on {self.dataset.name} (`sgcli train-heads {self.dataset.name}`)"
                 )
+            other = heads.other_data(self.heads, self.dataset.name, self.dataset.sources(IMAGE_FILES))
+            if other is not None:
+                warn(other)
 
     @property
     def run(self) -> RunLayout:
@@ -173,9 +177,12 @@ def evaluate_run(
     miou_classes: str = "all",
     skipped: list[tuple[str, int]] = (),
     skipped_mode: str = "miss",
+    write_row: Callable[[dict], None] | None = None,
 ) -> tuple[RunMetrics, list[dict]]:
     """Metrics and per-episode rows of one episodes file.
 
+    ``write_row``: where each episode's row goes as soon as it is made (then the returned list
+    is empty: a large run does not hold its rows); None: the rows are returned.
     ``skipped``: the (query, class) pairs the enumeration skipped (``skipped_pairs``); with
     ``skipped_mode="miss"`` each is a COCO image with its ground truth and no detection.
     """
@@ -239,7 +246,10 @@ def evaluate_run(
                 "a_sem_oracle": oracle_hits[0], "a_sem_gr_oracle": oracle_hits[1],
                 "a_sem_patch": sem_patch, "a_sem_patch_rule": rule_patch, "a_sem_patch_oracle": oracle_patch,
             })  # fmt: skip
-        rows.append(record)
+        if write_row is not None:
+            write_row(record)
+        else:
+            rows.append(record)
         if progress is not None:
             progress(i + 1, len(results.episodes))
     if skipped_mode == "miss":
@@ -329,14 +339,15 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
                         dataset.sources(SUPPORT_FILES),
                     )  # fmt: skip
                 skipped = _skipped(dataset, request.split, fold, index, results.attrs)
-                metrics, rows = evaluate_run(
-                    dataset, results, candidates, heads,
-                    run.coco(key.episodes, request.out, request.skipped_pairs),
-                    request.iou_mode, request.device, request.seed, embeddings, index, progress,
-                    request.miou_classes, skipped, request.skipped_pairs,
-                )  # fmt: skip
                 rows_path = run.episode_rows(key, request.out)
-                atomic_write_text(rows_path, "".join(json.dumps(r) + "\n" for r in rows))
+                with atomic_text_lines(rows_path) as rows_file:  # row by row: none held
+                    metrics, _ = evaluate_run(
+                        dataset, results, candidates, heads,
+                        run.coco(key.episodes, request.out, request.skipped_pairs),
+                        request.iou_mode, request.device, request.seed, embeddings, index, progress,
+                        request.miou_classes, skipped, request.skipped_pairs,
+                        lambda row: rows_file.write(json.dumps(row) + "\n"),
+                    )  # fmt: skip
                 metrics.episodes_file = str(rows_path)
                 metrics.extra["episodes_h5"] = str(episodes_path)
                 metrics.extra["evaluation_tag"] = key.tag

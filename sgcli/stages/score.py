@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
-from sgcli.datasets.episodes import negative_episodes, split_episodes
+from sgcli.datasets.episodes import EpisodeDraw, draw_split_episodes, negative_episodes
 from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError, DataError, SgcliError, check_number
 from sgcli.fewshot.base import Embedder, l2_normalise
@@ -31,11 +31,14 @@ from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.ranking import TOP_K, prototype, rank
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
-from sgcli.store.episodes import episodes_sources, write_episodes
+from sgcli.store.episodes import episodes_frames, frames_sources, write_episode_chunks
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
 from sgcli.structures.progress import Progress
+
+#: episodes drawn, ranked and written at a time by ``run_score`` (docs/score.md: memory)
+EPISODE_CHUNK = 4096
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,8 @@ class ScoreRequest:
     threshold: float | None = None  # multi-instance: keep every candidate at or above it
     force: bool = False
     finetune: FinetuneConfig = FinetuneConfig(steps=0)
+    #: episodes drawn, ranked and written at a time (memory, not results: any size writes the same file)
+    chunk_size: int = EPISODE_CHUNK
 
     def __post_init__(self) -> None:
         check_number("--shots", self.shots, minimum=1, integer=True)
@@ -65,6 +70,7 @@ class ScoreRequest:
         check_number("--threshold", self.threshold, minimum=-1, maximum=1)  # a cosine similarity
         check_number("--crop-margin", self.crop_config.margin, minimum=0)
         check_number("--finetune-steps", self.finetune.steps, minimum=0, integer=True)
+        check_number("chunk_size", self.chunk_size, minimum=1, integer=True)
         if self.finetune.steps:
             check_number("--finetune-lr", self.finetune.lr, above=0)
 
@@ -81,7 +87,11 @@ class ScoreRequest:
         return EpisodesKey(self.split, self.fold, self.shots, self.seed, self.mode, self.finetune.steps)
 
     def sample(self, progress: Progress | None = None):
-        return split_episodes(
+        return list(self.draw(progress))
+
+    def draw(self, progress: Progress | None = None) -> EpisodeDraw:
+        """The request's episodes, drawn lazily (``sgcli.datasets.episodes.EpisodeDraw``)."""
+        return draw_split_episodes(
             self.dataset, self.split, self.fold, self.shots, self.episodes, self.seed, self.cache,
             self.support_mode, self.min_area, progress,
         )  # fmt: skip
@@ -254,9 +264,10 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
     key = request.key  # validates the names before any work
     paths = request.run
     keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
+    path = paths.episodes(key)
     with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
-        episodes = request.sample()
-        missing = [k for k in {e.query for e in episodes} if k not in candidates.table.position]
+        draw = request.draw()
+        missing = [k for k in draw.queries() if k not in candidates.table.position]
         if missing:
             raise DataError(
                 f"{paths.candidates}: no candidates for {len(missing)} query frame(s) of split {request.split!r} "
@@ -278,31 +289,44 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
             )
         else:
             features_of = cached_features(embeddings)
-        results = rank_episodes(episodes, candidates, features_of, request.threshold)
-        rank_seconds = time.perf_counter() - start
         protocol = dataset.episode_protocol(request.split)
-        results.attrs = {
-            "dataset": dataset.name,
-            "camera": dataset.camera or "",
-            "split": request.split,
-            "fold": -1 if request.fold is None else request.fold,
-            "shots": request.shots,
-            "seed": request.seed,
-            "support_mode": key.support_mode,
-            "min_area": protocol.min_area if request.min_area is None else request.min_area,
-            "segmentator": request.segmentator,
-            "embedder": embedder.name,
-            "threshold": math.nan if request.threshold is None else request.threshold,
-            "candidates_hash": candidates.attrs.get("config_hash", ""),
-            "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
-            "finetune": json.dumps(finetune.to_json()),
-            "labels": json.dumps(dataset.labels_config(), sort_keys=True),
-            "sources": episodes_sources(results.episodes, candidates.table),
-        }
-    path = paths.episodes(key)
-    write_episodes(path, results)
-    chosen = float(np.mean(results.chosen_row >= 0)) if len(episodes) else 0.0
-    return ScoreSummary(path, len(episodes), frames, crops, embed_seconds, rank_seconds, chosen)
+        named: set[str] = set()  # every frame the episodes name, for their ``sources``
+        chosen = 0
+
+        def ranked_chunks():
+            # Episodes are drawn, ranked and written EPISODE_CHUNK at a time: memory stays bounded
+            # whatever -n is, and the file holds what ranking them all at once would give.
+            nonlocal chosen
+            for episodes in draw.chunks(request.chunk_size):
+                results = rank_episodes(episodes, candidates, features_of, request.threshold)
+                named.update(episodes_frames(episodes))
+                chosen += int(np.sum(results.chosen_row >= 0))
+                yield results
+
+        def attrs() -> dict:
+            return {
+                "dataset": dataset.name,
+                "camera": dataset.camera or "",
+                "split": request.split,
+                "fold": -1 if request.fold is None else request.fold,
+                "shots": request.shots,
+                "seed": request.seed,
+                "support_mode": key.support_mode,
+                "min_area": protocol.min_area if request.min_area is None else request.min_area,
+                "segmentator": request.segmentator,
+                "embedder": embedder.name,
+                "threshold": math.nan if request.threshold is None else request.threshold,
+                "candidates_hash": candidates.attrs.get("config_hash", ""),
+                "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
+                "finetune": json.dumps(finetune.to_json()),
+                "labels": json.dumps(dataset.labels_config(), sort_keys=True),
+                "sources": frames_sources(named, candidates.table),
+            }
+
+        write_episode_chunks(path, len(draw), request.shots, TOP_K, ranked_chunks(), attrs)
+        rank_seconds = time.perf_counter() - start
+    rate = chosen / len(draw) if len(draw) else 0.0
+    return ScoreSummary(path, len(draw), frames, crops, embed_seconds, rank_seconds, rate)
 
 
 def run_calibration(request: ScoreRequest, progress: Progress | None = None) -> Calibration:

@@ -14,7 +14,7 @@ from sgcli.datasets.base import IMAGE_FILES, Dataset
 from sgcli.datasets.index import build_index
 from sgcli.errors import ConfigError, DataError, SgcliError, check_number
 from sgcli.grasp.bins import Bins
-from sgcli.grasp.checkpoint import HeadsCheckpoint
+from sgcli.grasp.checkpoint import HeadsCheckpoint, trained_on
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.targets import TargetRules
 from sgcli.grasp.train import EpochReport, Sample, TrainProgress, train_heads
@@ -112,6 +112,7 @@ def run_train_heads(
             loss_region=request.loss_region, validation_fraction=request.validation_fraction, keep=request.keep,
             epoch_report=epoch_report, rules=TargetRules(request.patch, request.grasp_maps, request.selection),
             augmentation=request.augmentation, upsample=request.upsample,
+            trained_on=trained_on(sources, (s.key for s in samples)),
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)
 

@@ -86,6 +86,33 @@ def check_writable(path: Path, option: str) -> None:
         raise SgcliError(f"{path}: cannot write it, {parent} is not writable; pass a writable {option}")
 
 
+@contextmanager
+def atomic_text_lines(path: Path) -> Iterator:
+    """Open ``<path>.tmp`` for text written piece by piece (a file too large to build as one
+    string); rename it to ``path`` on success, remove it on any failure.
+
+    Raises:
+        SgcliError: the folder cannot be created or written.
+    """
+    path = Path(path)
+    tmp = temporary_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(tmp, "w")
+    except OSError as exc:
+        raise SgcliError(f"{path}: cannot write it ({exc}); pass a writable output folder") from None
+    try:
+        with handle:
+            yield handle
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise SgcliError(f"{path}: cannot write it ({exc}); pass a writable output folder") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def atomic_write_text(path: Path, text: str) -> Path:
     """Write ``text`` to ``path`` through ``<path>.tmp`` and a rename.
 

@@ -25,6 +25,7 @@ stages that read the episodes with the candidates). Datasets, one row per episod
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import h5py
@@ -48,23 +49,53 @@ def episodes_name(split: str, fold: int | None, shots: int, seed: int, support_m
     return f"episodes-{split}{fold_part}-{shots}shot-s{seed}{mode_part}.h5"
 
 
-def write_episodes(path: Path, results: EpisodeResults) -> Path:
-    shots = max((len(e.supports) for e in results.episodes), default=0)
+def write_episode_chunks(
+    path: Path, n: int, shots: int, top_k: int, chunks: Iterable[EpisodeResults], attrs: Callable[[], dict]
+) -> Path:
+    """Write ``n`` episodes that come as consecutive chunks (each an ``EpisodeResults`` of its own
+    episodes, ``above_start`` from 0), holding one chunk at a time; ``attrs()`` is asked once the
+    last chunk is written (what it records, like ``sources``, may depend on every episode).
+
+    The datasets hold what one ``EpisodeResults`` of all the episodes would give; only
+    ``above/rows``, whose length is known at the end, is stored in resizable HDF5 chunks.
+    """
     with atomic_h5(path) as f:
-        for key, value in results.attrs.items():
+        query = f.create_dataset("query", (n,), dtype=TEXT)
+        class_id = f.create_dataset("class_id", (n,), np.int32)
+        support_keys = f.create_dataset("support_keys", (n, shots), dtype=TEXT)
+        columns = {
+            "n_candidates": f.create_dataset("n_candidates", (n,), np.int32),
+            "chosen_row": f.create_dataset("chosen_row", (n,), np.int64),
+            "similarity": f.create_dataset("similarity", (n,), np.float32),
+            "top_rows": f.create_dataset("top_rows", (n, top_k), np.int64),
+            "top_similarity": f.create_dataset("top_similarity", (n, top_k), np.float32),
+        }
+        above_start = f.create_dataset("above/start", (n + 1,), np.int64)
+        above_rows = f.create_dataset("above/rows", (0,), np.int64, maxshape=(None,), chunks=(1 << 16,))
+        done = above = 0
+        for chunk in chunks:
+            rows = slice(done, done + len(chunk.episodes))
+            query[rows] = np.array([e.query for e in chunk.episodes], dtype=object)
+            class_id[rows] = np.array([e.class_id for e in chunk.episodes], np.int32)
+            support_keys[rows] = np.array(
+                [[str(s) for s in e.supports] for e in chunk.episodes], dtype=object
+            ).reshape(len(chunk.episodes), shots)
+            for name, dataset in columns.items():
+                dataset[rows] = getattr(chunk, name)
+            above_start[done : rows.stop + 1] = above + np.asarray(chunk.above_start, np.int64)
+            new_rows = np.asarray(chunk.above_rows, np.int64)
+            if len(new_rows):
+                above_rows.resize((above + len(new_rows),))
+                above_rows[above:] = new_rows
+            done, above = rows.stop, above + len(new_rows)
+        if done != n:
+            raise ValueError(f"{path}: {done} episodes written, {n} announced")
+        if n == 0:
+            above_start[0] = 0
+        for key, value in attrs().items():
             f.attrs[key] = value
         f.attrs["schema"] = SCHEMA
         f.attrs["version"] = __version__
-        f.create_dataset("query", data=np.array([e.query for e in results.episodes], dtype=object), dtype=TEXT)
-        f.create_dataset("class_id", data=np.array([e.class_id for e in results.episodes], np.int32))
-        supports = np.array(
-            [[str(s) for s in e.supports] for e in results.episodes], dtype=object
-        ).reshape(len(results.episodes), shots)
-        f.create_dataset("support_keys", data=supports, dtype=TEXT)
-        for name in ("n_candidates", "chosen_row", "similarity", "top_rows", "top_similarity"):
-            f.create_dataset(name, data=getattr(results, name))
-        f.create_dataset("above/start", data=results.above_start)
-        f.create_dataset("above/rows", data=results.above_rows)
     return path
 
 
@@ -102,7 +133,12 @@ def episodes_frames(episodes) -> set[str]:
 def episodes_sources(episodes, candidates: RaggedTable) -> str:
     """What episodes were scored from: the candidates' content fingerprints of their frames
     (``sgcli.store.sources``; '' where the candidates file records none). Stored as ``sources``."""
-    return sources_digest(episodes_frames(episodes), candidates.content_of)
+    return frames_sources(episodes_frames(episodes), candidates)
+
+
+def frames_sources(frames: set[str], candidates: RaggedTable) -> str:
+    """:func:`episodes_sources` from the frames the episodes name (gathered chunk by chunk)."""
+    return sources_digest(frames, candidates.content_of)
 
 
 def check_episodes_sources(path: Path, results: EpisodeResults, candidates: RaggedTable) -> None:

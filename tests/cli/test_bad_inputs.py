@@ -190,6 +190,14 @@ def other_dataset(data: dict) -> None:
     data["dataset"] = "ocid"
 
 
+def repaint_rgbs(ws: Path) -> None:
+    """Every colour image of the dataset replaced by other pixels (valid pngs of the same size)."""
+    import cv2
+
+    for path in (ws / "ds" / "scenes").glob("scene_*/kinect/rgb/*.png"):
+        cv2.imwrite(str(path), 255 - cv2.imread(str(path)))
+
+
 def meta_without_keys(ws: Path) -> None:
     for mat in (ws / "ds" / FRAME / "meta").glob("*.mat"):
         scipy.io.savemat(str(mat), {"unrelated": np.zeros(2)})
@@ -323,6 +331,8 @@ def cases() -> list[Case]:
         Case("propose-partial-chunks-without-attrs", "caches", PROPOSE, PROPOSE + ["--force"],
              write(CANDIDATES + ".partial/chunk-000001.h5", b"\x89HDF"), needle="attrs.json"),  # fmt: skip
         Case("evaluate-heads-truncated", "checkpoints", [*EVALUATE, "--heads", f"WS/{HEADS}"], EVALUATE, truncate(HEADS, 300), needle="heads-cpu.pt"),
+        Case("show-frames-changed", "caches", SHOW, None, repaint_rgbs, restore("ds"), "computed from other data"),
+        Case("show-frames-changed-heads", "caches", [*SHOW, "--heads", f"WS/{HEADS}"], None, repaint_rgbs, restore("ds"), "--force"),
         Case("score-partial-is-a-file", "caches", SCORE, None, write(EMBEDDINGS + ".partial", "x"), delete(EMBEDDINGS + ".partial"), "partial"),
     ]
     unwritable = [
@@ -442,3 +452,47 @@ def test_propose_resumes_over_a_truncated_chunk_in_one_line(workspace, tmp_path)
     with h5py.File(final, "r") as a, h5py.File(workspace / CANDIDATES, "r") as b:
         assert list(a["frames/key"][:]) == list(b["frames/key"][:])
         np.testing.assert_array_equal(a["masks/area"][:], b["masks/area"][:])
+
+
+# ---- heads of other data: one warning line, not an error (docs/grasp.md) --------------------
+def heads_warnings(result) -> list[str]:
+    return [line for line in result.stderr.splitlines() if "heads trained on" in line]
+
+
+def test_heads_record_what_they_were_trained_on(workspace):
+    recorded = torch.load(workspace / HEADS, weights_only=True)["trained_on"]
+    assert recorded["root"] == str((workspace / "ds").resolve())
+    assert recorded["frames"] and recorded["frames"] == sorted(recorded["frames"]) and len(recorded["sources"]) == 32
+
+
+def test_evaluate_warns_in_one_line_with_heads_of_other_data(workspace, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws, symlinks=True)
+    other = ["--root", "WS/ds2", "--cache", "WS/cache2"]
+    for args in (
+        ["synth", "WS/ds2", "--scenes", 4, "--frames", 2, "--classes", 8, "--size", "96x72", "--seed", 4],
+        ["propose", GN, *other],
+        ["score", GN, *other, "--split", "train", "-n", 6],
+    ):
+        assert invoke(ws, args).exit_code == 0, args
+    result = invoke(ws, ["evaluate", GN, *other, "--split", "train", "--heads", f"WS/{HEADS}"])
+    assert result.exit_code == 0, result.output
+    (line,) = heads_warnings(result)
+    assert line.startswith("warning: ") and str((ws / "ds").resolve()) in line and str((ws / "ds2").resolve()) in line
+    assert "sgcli train-heads graspnet --root" in line
+
+
+def test_evaluate_says_nothing_for_a_moved_copy_or_an_old_checkpoint(workspace, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws, symlinks=True)
+    shutil.move(ws / "ds", ws / "moved")  # the same bytes at another root
+    moved = ["evaluate", GN, "--root", "WS/moved", "--cache", "WS/cache", "--split", "train"]
+    result = invoke(ws, [*moved, "--heads", f"WS/{HEADS}"])
+    assert result.exit_code == 0, result.output
+    assert heads_warnings(result) == []
+    ws_again = tmp_path / "ws2"
+    shutil.copytree(workspace, ws_again, symlinks=True)
+    heads_with(lambda data: data.pop("trained_on"), "old.pt")(ws_again)  # written before trained_on
+    result = invoke(ws_again, ["evaluate", GN, *C, "--split", "train", "--heads", "WS/old.pt"])
+    assert result.exit_code == 0, result.output
+    assert heads_warnings(result) == []

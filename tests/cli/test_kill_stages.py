@@ -125,7 +125,10 @@ def contents(path: Path, ws: Path):
             f.visititems(lambda name, obj: out.__setitem__(name, _array(obj[()])) if isinstance(obj, h5py.Dataset) else None)
         return out
     if path.suffix == ".pt":
-        return _plain(torch.load(path, weights_only=True))
+        data = _plain(torch.load(path, weights_only=True))
+        if "trained_on" in data:  # the absolute dataset root is run-dependent, as source_root is
+            data["trained_on"]["root"] = data["trained_on"]["root"].replace(str(ws.resolve()), "WS")
+        return data
     if path.suffix in (".json", ".jsonl", ".md", ".html"):
         text = path.read_text().replace(str(ws), "WS")
         return re.sub(r'"seconds": [-+0-9.e]+', '"seconds": -', text)
