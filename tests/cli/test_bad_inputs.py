@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import subprocess
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -106,6 +107,7 @@ class Case:
     needle: str = ""  # a word the one line must hold (the file or option)
     #: the instance index may be brought up to date first (it re-reads frames whose labels changed)
     updates_index: bool = False
+    immutable: bool = False  # ``damage`` makes a folder immutable (chattr +i; skipped where it cannot)
 
 
 # ---- damage helpers -------------------------------------------------------------------------
@@ -154,6 +156,27 @@ def corrupt_png(source: str, rel: str | None = None):
         (ws / (rel or source)).write_bytes(bytes(data))
 
     return damage
+
+
+def chattr(flag: str, rel: str):
+    """``chattr +i`` (immutable: unwritable even for root) or ``-i`` on a workspace folder."""
+
+    def change(ws: Path) -> None:
+        subprocess.run(["chattr", flag, str(ws / rel)], check=True, capture_output=True)
+
+    return change
+
+
+def chattr_works() -> bool:
+    """Whether this filesystem and user can make a folder immutable (root on ext4, not tmpfs)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        made = subprocess.run(["chattr", "+i", folder], capture_output=True).returncode == 0
+        if made:
+            subprocess.run(["chattr", "-i", folder], check=True)
+            return True
+    return False
 
 
 def delete(*rels: str):
@@ -351,6 +374,16 @@ def cases() -> list[Case]:
         Case("synth-root-under-file", "places", ["synth", "WS/afile/ds", "--scenes", 2, "--frames", 1, "--size", "64x64"],
              ["synth", "WS/ds2", "--scenes", 2, "--frames", 1, "--size", "64x64"], write("afile", "x"), needle="afile"),  # fmt: skip
     ]
+    immutable = [
+        Case(f"{name}-immutable", "places", command, None, chattr("+i", rel), chattr("-i", rel), needle, immutable=True)
+        for name, command, rel, needle in [
+            ("propose-cache", PROPOSE + ["--force"], "cache/graspnet-kinect", "--cache"),
+            ("score-run-folder", SCORE, RUN, "--cache"),
+            ("train-run-folder", swap(TRAIN, "--epochs", 2), RUN, "--cache"),
+            ("evaluate-results", EVALUATE, f"{RUN}/results", "results"),
+            ("add-support-set", ADD, "supports/mug", "--supports-dir"),
+        ]
+    ]
     checkpoints = [
         Case("evaluate-heads-other-architecture", "checkpoints", [*EVALUATE, "--heads", "WS/bad.pt"], EVALUATE, heads_with(other_architecture), needle="bad.pt"),
         Case("evaluate-heads-garbage-preset", "checkpoints", [*EVALUATE, "--heads", "WS/bad.pt"], EVALUATE, heads_with(garbage_preset), needle="bad.pt"),
@@ -396,10 +429,11 @@ def cases() -> list[Case]:
         Case("add-mask-png-corrupt", "supports", swap(ADD, "--mask", "WS/c.png"), ADD, corrupt_png("mask.png", "c.png"), needle="c.png"),
         Case("add-mask-empty-file", "supports", swap(ADD, "--mask", "WS/small.png"), ADD, write("small.png", b""), needle="small.png"),
     ]
-    return cache_cases + unwritable + checkpoints + dataset_files + support_sets + number_cases()
+    return cache_cases + unwritable + immutable + checkpoints + dataset_files + support_sets + number_cases()
 
 
 CASES = cases()
+CHATTR_WORKS = chattr_works()
 KINDS = sorted({c.kind for c in CASES})
 
 
@@ -412,9 +446,19 @@ def test_the_corpus_covers_every_kind_and_command():
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input(workspace, tmp_path, capfd, case):
+    if case.immutable and not CHATTR_WORKS:
+        pytest.skip("chattr +i does not work here (needs root on a filesystem with attributes)")
     ws = tmp_path / "ws"
     shutil.copytree(workspace, ws, symlinks=True)
     PRISTINE[:] = [workspace]
+    try:
+        check_bad_input(ws, case, capfd)
+    finally:
+        if case.immutable:  # whatever failed, leave a folder pytest can remove
+            subprocess.run(["chattr", "-R", "-i", str(ws)], capture_output=True)
+
+
+def check_bad_input(ws: Path, case: Case, capfd) -> None:
     if case.damage is not None:
         case.damage(ws)
     skip = "cache/index" if case.updates_index else None
