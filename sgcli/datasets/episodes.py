@@ -47,7 +47,7 @@ def sample_episodes(
     seed: int,
     protocol: EpisodeProtocol = EpisodeProtocol(),
 ) -> list[Episode]:
-    """The episodes of :func:`draw_episodes` as a list (held in memory: about 2 KB an episode)."""
+    """The episodes of :func:`draw_episodes` as a list (held in memory: about 0.5 KB an episode)."""
     return list(draw_episodes(index, classes, shots, n, seed, protocol))
 
 

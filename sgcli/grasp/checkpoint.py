@@ -19,9 +19,9 @@ from torch import nn
 
 from sgcli import __version__
 from sgcli.errors import SgcliError
-from sgcli.store.sources import FrameSources, sources_digest
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.heads import HeadsPreset, build_head
+from sgcli.store.sources import FrameSources, sources_digest
 
 SCHEMA = "sgcli.heads/1"
 #: training frames whose contents the checkpoint fingerprints (the first ones, sorted by key):

@@ -22,9 +22,9 @@ Every figure can be recomputed from the per-episode file it writes.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
