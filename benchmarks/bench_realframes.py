@@ -89,7 +89,7 @@ def main() -> None:
 
     ocid = F.ocid_frame(realdata)
     o_wall, o_cpu, proposals = timed(lambda: seg.propose(ocid), args.repeats)
-    masks = ocid_masks = F.kept_masks(proposals)
+    masks = ocid_masks = F.kept_masks(proposals, ocid)
     ious = F.ocid_best_ious(ocid, masks)
     n = len(ious)
     print(f"OCID frame 640x480: {len(proposals)} proposals, {len(masks)} kept")
@@ -107,7 +107,7 @@ def main() -> None:
 
     kinect = F.kinect_frame(realdata)
     k_wall, k_cpu, proposals = timed(lambda: seg.propose(kinect.frame), args.repeats)
-    masks = F.kept_masks(proposals)
+    masks = F.kept_masks(proposals, kinect.frame)
     covered = F.kinect_cover_matrix(kinect, masks).any(axis=0)
     print(f"Kinect frame 1280x720: {len(proposals)} proposals, {len(masks)} kept")
     print(f"  covered {covered.sum()}/9: " + ", ".join(

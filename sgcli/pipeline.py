@@ -203,7 +203,7 @@ class Pipeline:
         self.embedder = build_embedder(embedder, device=device, **(embedder_options or {}))
         self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None
         self.threshold = threshold
-        self.filter_config = filter_config
+        self.filter_config = filter_config.for_segmentator(self.segmentator.flat_min_area)
         self.crop_config = crop_config
         self.seed = seed
         self.max_opening = float(max_opening)
@@ -231,7 +231,7 @@ class Pipeline:
         covers the objects standing on the table.
         """
         proposals = self.segmentator.propose(frame)
-        filtered = filter_candidates(proposals, self.filter_config)
+        filtered = filter_candidates(proposals, self.filter_config, frame.depth, frame.intrinsics)
         plane = None
         if filtered.plane_index >= 0 and frame.depth is not None and frame.intrinsics is not None:
             region = rle_utils.decode_one(proposals.rles[filtered.plane_index])

@@ -24,6 +24,7 @@ import numpy as np
 
 from sgcli.datasets.imageio import read_rgb, write_png
 from sgcli.errors import ConfigError, DataError, SgcliError
+from sgcli.segment.grabcut import grabcut_foreground
 from sgcli.store.atomic import check_writable
 from sgcli.structures.supports import SupportPicture
 
@@ -60,8 +61,8 @@ def grabcut_box_mask(rgb: np.ndarray, box: tuple[float, float, float, float]) ->
     Outside the box is background, inside "probably foreground"; GrabCut
     (Rother et al. 2004) fits colour models of both and cuts the box along
     colour edges. The largest connected part is kept and its holes filled
-    (an object is one piece). OpenCV's k-means initialisation draws from its
-    global RNG, seeded 0 here, so the same box gives the same mask. When the
+    (an object is one piece). The same box gives the same mask
+    (``sgcli.segment.grabcut`` seeds OpenCV's RNG). When the
     cut leaves less than 5 % of the box (a box on a uniform colour), the box
     itself is the mask.
 
@@ -82,15 +83,7 @@ def grabcut_box_mask(rgb: np.ndarray, box: tuple[float, float, float, float]) ->
     H, W = rect.shape
     wx0, wy0 = max(0, x0 - pad), max(0, y0 - pad)
     wx1, wy1 = min(W, x0 + w + pad), min(H, y0 + h + pad)
-    window = np.ascontiguousarray(rgb[wy0:wy1, wx0:wx1, ::-1])  # OpenCV's BGR
-    labels = np.zeros(window.shape[:2], np.uint8)
-    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
-    cv2.setRNGSeed(0)
-    cv2.grabCut(
-        window, labels, (x0 - wx0, y0 - wy0, w, h), bgd, fgd, GRABCUT_ITERATIONS,
-        cv2.GC_INIT_WITH_RECT,
-    )
-    fg = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    fg = grabcut_foreground(rgb[wy0:wy1, wx0:wx1], rect=(x0 - wx0, y0 - wy0, w, h), iterations=GRABCUT_ITERATIONS)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
     if n <= 1 or stats[1:, cv2.CC_STAT_AREA].max() < 0.05 * w * h:
         return rect

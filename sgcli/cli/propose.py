@@ -63,6 +63,7 @@ def propose(
     min_area: Annotated[float, typer.Option(help="Drop candidates under this fraction of the image.", rich_help_panel=FILTER)] = 0.003,
     min_inside: Annotated[float, typer.Option(help="Drop candidates with less of their pixels inside the filled plane.", rich_help_panel=FILTER)] = 0.5,
     plane_fill: Annotated[choice(PLANE_FILLS), typer.Option(help="How the plane mask is filled.", rich_help_panel=FILTER)] = "convex-hull",
+    flat_min_area: Annotated[float | None, typer.Option(help="Keep flat objects standing on the plane down to this fraction of the image (default: the segmentator's, 0.001 for classic, 0 = off for sam and coco-json).", rich_help_panel=FILTER, show_default=False)] = None,
     no_filter: Annotated[bool, typer.Option("--no-filter", help="Keep every proposal (no plane removed).", rich_help_panel=FILTER)] = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -75,7 +76,7 @@ def propose(
         segmentator, {**dict.fromkeys(sam_options, "sam"), "predictions": "coco-json", "images_json": "coco-json"}
     )
     shard_kn = parse_shard(shard) if shard is not None else shard_from_env()
-    filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter)
+    filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter, flat_min_area=flat_min_area)
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     backend = build_segmentator(
         segmentator,

@@ -19,6 +19,9 @@ class Segmentator(ABC):
 
     #: registry name, stored in the cache
     name: str = ""
+    #: the candidate filter's floor for flat objects when ``--flat-min-area`` is not given
+    #: (``sgcli.segment.candidate_filter``); 0 keeps the paper's 0.3 % rule alone
+    flat_min_area: float = 0.0
 
     @abstractmethod
     def config(self) -> dict:

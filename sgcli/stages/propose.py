@@ -70,7 +70,8 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
     Frames already in the file (a finished run, or the partial file of a killed
     one) are skipped, so rerunning resumes; the finished file is the same.
     """
-    dataset, segmentator, filter_config = request.dataset, request.segmentator, request.filter_config
+    dataset, segmentator = request.dataset, request.segmentator
+    filter_config = request.filter_config.for_segmentator(segmentator.flat_min_area)
     refs = dataset.frame_refs(request.split, request.fold)
     refs = refs[: request.limit] if request.limit is not None else list(refs)
     layout = CacheLayout.of(request.cache, dataset)
@@ -103,7 +104,7 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
             if ref.key not in done:
                 frame = first if ref.key == shape_ref[0].key else dataset.load(ref.key)
                 proposals = segmentator.propose(frame)
-                result = filter_candidates(proposals, filter_config)
+                result = filter_candidates(proposals, filter_config, frame.depth, frame.intrinsics)
                 kept = proposals.select(result.keep)
                 writer.append(ref.key, kept, len(proposals), result.plane_rle)
                 new += 1

@@ -33,7 +33,7 @@ from sgcli.datasets.imageio import read_depth_mm, read_label, read_rgb
 from sgcli.fewshot.base import Embedder
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.ranking import prototype, rank
-from sgcli.segment.candidate_filter import filter_candidates
+from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.frame import Frame
 from sgcli.structures.proposals import Proposals
@@ -144,9 +144,22 @@ def instance_crop(frame: Frame, instance: int, margin: float = 0.5) -> tuple[np.
 # ---- measures -----------------------------------------------------------------------------------
 
 
-def kept_masks(proposals: Proposals) -> np.ndarray:
-    """(n, H, W) bool: the candidates the paper's filter keeps."""
-    keep = filter_candidates(proposals).keep
+def kept_masks(proposals: Proposals, frame: Frame | None = None) -> np.ndarray:
+    """(n, H, W) bool: the candidates the filter keeps, as ``sgcli propose`` runs it after ``classic``.
+
+    With ``frame`` its depth goes to the filter (its flat-object rule, issue 13;
+    a version of the code without it runs the paper's filter alone).
+    """
+    config = FilterConfig()
+    if hasattr(config, "for_segmentator"):
+        from sgcli.segment.classic import ClassicSegmentator
+
+        config = config.for_segmentator(ClassicSegmentator.flat_min_area)
+        depth = frame.depth if frame is not None else None
+        intrinsics = frame.intrinsics if frame is not None else None
+        keep = filter_candidates(proposals, config, depth, intrinsics).keep
+    else:
+        keep = filter_candidates(proposals).keep
     if len(keep) == 0:
         return np.zeros((0, proposals.height, proposals.width), bool)
     return rle_utils.decode([proposals.rles[k] for k in keep])

@@ -6,7 +6,9 @@ the figures of the code before issue 13 (measured with this yardstick: OCID
 recall 7/13 at IoU 0.5, selection 6, 5, 5, 6, 6, 6 hits of 13 over the
 transforms; Kinect 7/9 objects covered, the cup only its rim; 3/9 right with
 the box taken as the support mask) and the figures after it (11/13; 8 hits under
-every transform; 8/9; 6/9 with GrabCut box masks), so that a regression fails them.
+every transform; 8/9; 6/9 with GrabCut box masks; 9/9 and 7/9 with the flat-object
+rules: GrabCut in a small object's region, the filter's flat-object floor), so that a
+regression fails them.
 """
 
 from __future__ import annotations
@@ -25,13 +27,13 @@ from tests.realdata import frames as F
 @pytest.fixture(scope="module")
 def ocid(realdata):
     frame = F.ocid_frame(realdata)
-    return frame, F.kept_masks(ClassicSegmentator().propose(frame))
+    return frame, F.kept_masks(ClassicSegmentator().propose(frame), frame)
 
 
 @pytest.fixture(scope="module")
 def kinect(realdata):
     kinect = F.kinect_frame(realdata)
-    return kinect, F.kept_masks(ClassicSegmentator().propose(kinect.frame))
+    return kinect, F.kept_masks(ClassicSegmentator().propose(kinect.frame), kinect.frame)
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +69,24 @@ def test_kinect_objects_covered(kinect):
     k, masks = kinect
     covered = F.kinect_cover_matrix(k, masks).any(axis=0)
     print(f"\nKinect covered: {dict(zip(F.KINECT_NAMES, covered.tolist()))}")
-    assert covered.sum() >= 8  # before: 7
+    assert covered.sum() >= 9  # before: 7; 8 before the flat-object rules
     assert covered[F.KINECT_NAMES.index("cup")]  # before: only its rim, its centre on no candidate
+    assert covered[F.KINECT_NAMES.index("plug")]  # before: 2,104 px beside its centre, under 0.3 %
+
+
+def test_kinect_plug_is_kept_by_the_flat_object_rule(realdata):
+    """The plug's candidate is under the paper's 0.3 % area: the paper's filter alone drops it."""
+    from sgcli.segment.candidate_filter import filter_candidates
+
+    k = F.kinect_frame(realdata)
+    proposals = ClassicSegmentator().propose(k.frame)
+    paper = filter_candidates(proposals).keep
+    masks = np.stack([m for m in F.kept_masks(proposals, k.frame)])
+    plug = F.KINECT_NAMES.index("plug")
+    covering = np.flatnonzero(F.kinect_cover_matrix(k, masks)[:, plug])
+    assert len(covering) >= 1
+    assert all(masks[i].sum() < 0.003 * k.frame.height * k.frame.width for i in covering)
+    assert not F.kinect_cover_matrix(k, F.rle_utils.decode([proposals.rles[i] for i in paper]))[:, plug].any()
 
 
 def test_kinect_right_object_with_box_supports(kinect, embedder):
@@ -77,7 +95,7 @@ def test_kinect_right_object_with_box_supports(kinect, embedder):
     k, masks = kinect
     right = F.kinect_selection(k, masks, embedder, grabcut_box_mask)
     print(f"\nKinect right object with GrabCut box supports: {right.sum()}/9 {right.astype(int)}")
-    assert right.sum() >= 6  # before (the box as the mask): 3
+    assert right.sum() >= 7  # before (the box as the mask): 3; 6 before the flat-object rules
 
 
 def test_grabcut_box_masks_are_the_objects(kinect):

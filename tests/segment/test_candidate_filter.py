@@ -71,3 +71,64 @@ def test_soft_heatmap_matches_the_mask():
     assert heat[96, 112] == 255 and heat[5, 5] == 0
     binary = heat >= 128
     assert abs(binary.mean() - mask.mean()) < 0.01
+
+
+def flat_scene():
+    """The scene plus three small candidates (40 px: under 0.3 % of the frame, over 0.1 %) and a depth map:
+    the table 1 m from the camera, facing it; ``raised`` stands 10 mm above it, ``level`` lies on it
+    (a patch of other colour), ``split`` is raised but in two pieces."""
+    masks = scene()
+    raised, level, split = (np.zeros((100, 200), bool) for _ in range(3))
+    raised[80:84, 20:30] = True
+    level[80:84, 60:70] = True
+    split[80:82, 100:110] = True
+    split[90:92, 100:110] = True
+    depth = np.full((100, 200), 1.0, np.float32)
+    depth[raised | split] = 0.99
+    for m in masks[:1] + masks[2:]:  # the objects stand above the table too
+        depth[m] = 0.95
+    K = np.array([[200.0, 0, 100], [0, 200.0, 50], [0, 0, 1]])
+    return masks + [raised, level, split], depth, K
+
+
+def test_flat_objects_rule():
+    """With depth, a small candidate standing above the plane, in one piece, is kept; a patch at the
+    table's height or in two pieces is not; without depth, or with the rule at 0, the paper's rule alone."""
+    masks, depth, K = flat_scene()
+    p = proposals(masks)
+    config = FilterConfig(flat_min_area=0.001)
+    assert filter_candidates(p, config, depth, K).keep.tolist() == [0, 2, 5]
+    assert filter_candidates(p, config).keep.tolist() == [0, 2]
+    assert filter_candidates(p, FilterConfig(flat_min_area=0.0), depth, K).keep.tolist() == [0, 2]
+    assert filter_candidates(p, FilterConfig(flat_min_area=0.004), depth, K).keep.tolist() == [0, 2]
+    depth_low = depth.copy()
+    depth_low[masks[5]] = 0.998  # 2 mm: within the table's noise
+    assert filter_candidates(p, config, depth_low, K).keep.tolist() == [0, 2]
+    with pytest.raises(ConfigError, match="flat-min-area"):
+        FilterConfig(flat_min_area=1.5)
+
+
+def test_flat_objects_default_is_the_segmentators():
+    """None takes the segmentator's floor: classic's 0.001, the paper's rule (0) for SAM and coco-json."""
+    from sgcli.segment.classic import ClassicSegmentator
+    from sgcli.segment.coco_json import CocoJsonSegmentator
+    from sgcli.segment.sam import SamSegmentator
+
+    assert FilterConfig().flat_min_area is None
+    assert FilterConfig().for_segmentator(ClassicSegmentator.flat_min_area).flat_min_area == 0.001
+    assert FilterConfig().for_segmentator(SamSegmentator.flat_min_area).flat_min_area == 0.0
+    assert FilterConfig().for_segmentator(CocoJsonSegmentator.flat_min_area).flat_min_area == 0.0
+    assert FilterConfig(flat_min_area=0.0).for_segmentator(0.001).flat_min_area == 0.0
+    masks, depth, K = flat_scene()
+    assert filter_candidates(proposals(masks), FilterConfig(), depth, K).keep.tolist() == [0, 2]
+
+
+def test_flat_objects_rule_skips_parts_of_kept_candidates():
+    """A small raised candidate inside a candidate the area rule kept (a tall object's top face) is a
+    part of that object, not a flat object of its own."""
+    masks, depth, K = flat_scene()
+    top = np.zeros((100, 200), bool)
+    top[42:46, 52:62] = True  # 40 px inside ``on_table`` (0), which stands 50 mm up
+    p = proposals(masks + [top])
+    assert filter_candidates(p, FilterConfig(flat_min_area=0.001), depth, K).keep.tolist() == [0, 2, 5]
+    assert filter_candidates(p, FilterConfig(flat_min_area=0.001, flat_overlap=1.0), depth, K).keep.tolist() == [0, 2, 5, 8]

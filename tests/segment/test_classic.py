@@ -248,3 +248,29 @@ def test_config_is_json_and_validated():
         ClassicConfig(min_height_m=0.0)
     with pytest.raises(ConfigError):
         ClassicConfig(max_proposals=0)
+
+
+def test_colour_cut_realigns_a_small_region_with_its_colour():
+    """A flat object found from depth registered a few pixels off its colour (a Kinect's offset): the
+    region holds table on one side and misses the object's edge on the other; the GrabCut seeded by it
+    follows the object's colour; a region whose cut would be far off stays as it is."""
+    from sgcli.segment.classic.rgbd import colour_cut
+
+    rng = np.random.default_rng(0)
+    rgb = np.clip(rng.normal((20, 120, 120), 6, (120, 160, 3)), 0, 255).astype(np.uint8)  # teal cloth
+    obj = np.zeros((120, 160), np.uint8)
+    cv2.ellipse(obj, (80, 60), (12, 30), 20, 0, 360, 1, -1)
+    obj = obj.astype(bool)
+    rgb[obj] = np.clip(rng.normal((30, 90, 210), 6, (obj.sum(), 3)), 0, 255).astype(np.uint8)  # blue
+    shifted = np.roll(obj, 4, axis=1)  # the depth's region, 4 px to the right
+
+    def iou(a, b):
+        return (a & b).sum() / (a | b).sum()
+
+    cut = colour_cut(rgb, shifted, 5)
+    assert iou(shifted, obj) < 0.8
+    assert iou(cut, obj) > 0.9
+    np.testing.assert_array_equal(cut, colour_cut(rgb, shifted, 5))
+    plain = np.full_like(rgb, 128)  # no colour to follow: GrabCut's cut is arbitrary, the region stays
+    kept = colour_cut(plain, shifted, 5)
+    assert iou(kept, shifted) > 0.5

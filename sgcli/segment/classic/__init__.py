@@ -14,8 +14,9 @@ RGB-D path (a frame with enough valid depth):
 2. **Objects** (``rgbd``): the connected regions standing more than
    ``min_height_m`` above the plane, cut at depth discontinuities and grown
    into the invalid-depth pixels and low rims at their edges (and, for small
-   objects, into plane-band pixels of their colour); interiors enclosed by a
-   rim (a cup's) filled.
+   objects, into plane-band pixels of their colour, then cut again by colour
+   with GrabCut seeded by the region); interiors enclosed by a rim (a cup's)
+   filled.
 3. **Splitting touching objects** (``split``), recursively, height first
    (valleys and steps of the height field), then by colour only on clear
    evidence; when unsure a region stays whole. Parts meeting on one smooth

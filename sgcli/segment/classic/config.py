@@ -36,6 +36,7 @@ class ClassicConfig:
     hole_colour_margin: float = 1.0  # joined if colour distance to object < margin * to table
     thin_colour_margin: float = 0.5  # plane-band pixel joins an object if colour dist < this * to table (0: off)
     thin_max_region: float = 0.004  # objects smaller than this fraction of the image take thin parts
+    thin_grabcut_px: int = 5  # such an object is cut again by GrabCut in a ring this wide (0: off)
     lightness_weight: float = 0.5  # weight of Lab L against a, b in every colour distance
     min_region: float = 0.001  # smallest proposal, fraction of the image
     # --- splitting touching objects (RGB-D) ---

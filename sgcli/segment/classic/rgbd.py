@@ -13,7 +13,8 @@ into the rims lower than ``min_height_m`` (hysteresis down to
 ``rim_height_m``) and into the above-plane pixels the cut and the opening
 removed (:func:`grow_seeds`). A small object also grows into the plane-band
 pixels of its own colour beside it (a flat object's thin parts,
-:func:`thin_parts`). Holes of an object that look like the rim around them
+:func:`thin_parts`) and is cut again by colour, GrabCut seeded by its region
+(a flat object's depth is registered off its colour, :func:`colour_cut`). Holes of an object that look like the rim around them
 rather than like the table (a cup's inside), or lie below the plane band, are
 filled; a ring's hole, which shows the table, is not (:func:`fill_object_holes`).
 Each region is then split where it holds several touching objects
@@ -44,6 +45,7 @@ from sgcli.segment.classic.regions import (
     colour_gradient,
     convex_hull,
     crop_box,
+    fill_holes,
     kernel,
     largest_blob,
     nearest_index,
@@ -53,6 +55,7 @@ from sgcli.segment.classic.regions import (
     to_lab,
 )
 from sgcli.segment.classic.split import split_region
+from sgcli.segment.grabcut import grabcut_foreground
 
 
 def rgbd_candidates(
@@ -128,6 +131,8 @@ def rgbd_candidates(
         if region.sum() < min_px:
             continue
         region = fill_object_holes(region, lab, table, height, c.table_band_m)
+        if c.thin_grabcut_px > 0 and region.sum() < c.thin_max_region * h * w:
+            region = colour_cut(rgb, region, odd(c.thin_grabcut_px * scale))
         parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth)
         for part in parts:
             regions.append((part, region_score(c, part, height)))
@@ -264,6 +269,41 @@ def thin_parts(
     local = np.where(has[..., None], local / np.maximum(weight, 1e-3)[..., None], overall)
     d_tab = np.linalg.norm(lab - local, axis=-1)
     return low & (dist <= reach) & (d_obj < c.thin_colour_margin * d_tab)
+
+
+def colour_cut(rgb: np.ndarray, region: np.ndarray, ring: int) -> np.ndarray:
+    """A small object's region cut again by colour: GrabCut seeded by the region.
+
+    A flat object's depth is only a few millimetres above the table's noise
+    and, on a Kinect, registered a few pixels off its colour: the region found
+    from depth holds the object's shadow on one side and misses its edge on
+    the other (the plug of the real Kinect frame, whose pose centre lay
+    outside it). GrabCut is seeded with the region's core (eroded) as sure
+    object, the region as probable object, a ring ``ring`` px wide around it
+    as probable background and the rest of a window as background. Its
+    largest blob, holes filled, replaces the region unless it keeps under half
+    of the region or more than doubles it (then the region stays).
+
+    Args:
+        rgb: (H, W, 3) uint8; region: (H, W) bool; ring: odd width in px.
+    """
+    ys, xs = crop_box(region, 3 * ring)
+    sub = region[ys, xs].astype(np.uint8)
+    near = cv2.dilate(sub, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring + 1, 2 * ring + 1)))
+    core = cv2.erode(sub, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
+    if not core.any():
+        return region
+    labels = np.full(sub.shape, cv2.GC_BGD, np.uint8)
+    labels[near > 0] = cv2.GC_PR_BGD
+    labels[sub > 0] = cv2.GC_PR_FGD
+    labels[core > 0] = cv2.GC_FGD
+    cut = fill_holes(largest_blob(grabcut_foreground(rgb[ys, xs], labels)))
+    area, kept = int(sub.sum()), int((cut & (sub > 0)).sum())
+    if kept < 0.5 * area or cut.sum() > 2 * area:
+        return region
+    out = np.zeros_like(region)
+    out[ys, xs] = cut
+    return out
 
 
 def fill_object_holes(

@@ -25,6 +25,8 @@ class ClassicSegmentator(Segmentator):
     """Support plane + height above it + cautious colour split (RGB-D); colour hierarchy (RGB)."""
 
     name = "classic"
+    #: its small candidates stand above the plane by construction: the filter keeps flat ones
+    flat_min_area = 0.001
 
     def __init__(self, config: ClassicConfig = ClassicConfig()) -> None:
         self._config = config
