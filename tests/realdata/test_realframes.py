@@ -7,8 +7,8 @@ recall 7/13 at IoU 0.5, selection 6, 5, 5, 6, 6, 6 hits of 13 over the
 transforms; Kinect 7/9 objects covered, the cup only its rim; 3/9 right with
 the box taken as the support mask) and the figures after it (11/13; 8 hits under
 every transform; 8/9; 6/9 with GrabCut box masks; 9/9 and 7/9 with the flat-object
-rules: GrabCut in a small object's region, the filter's flat-object floor), so that a
-regression fails them.
+rules: GrabCut in a small object's region, the filter's flat-object floor; 8/9 with
+no union across a depth edge), so that a regression fails them.
 """
 
 from __future__ import annotations
@@ -95,7 +95,9 @@ def test_kinect_right_object_with_box_supports(kinect, embedder):
     k, masks = kinect
     right = F.kinect_selection(k, masks, embedder, grabcut_box_mask)
     print(f"\nKinect right object with GrabCut box supports: {right.sum()}/9 {right.astype(int)}")
-    assert right.sum() >= 7  # before (the box as the mask): 3; 6 before the flat-object rules
+    assert right.sum() >= 8  # before (the box as the mask): 3; 6 before the flat-object rules, 7 before
+    # the depth-edge rule (the cup + glue region before its split won the glue)
+    assert right[F.KINECT_NAMES.index("glue")] and right[F.KINECT_NAMES.index("plug")]
 
 
 def test_grabcut_box_masks_are_the_objects(kinect):

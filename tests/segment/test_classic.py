@@ -274,3 +274,36 @@ def test_colour_cut_realigns_a_small_region_with_its_colour():
     plain = np.full_like(rgb, 128)  # no colour to follow: GrabCut's cut is arbitrary, the region stays
     kept = colour_cut(plain, shifted, 5)
     assert iou(kept, shifted) > 0.5
+
+
+def test_a_split_at_a_depth_edge_keeps_no_union():
+    """Two touching boxes, 30 and 60 mm high: the height split cuts them at the step; with
+    ``cut_at_edges`` the region before the split is no alternative (the cut is right), without it it is.
+    Two parts of one surface meet "smooth", the step is an "edge"."""
+    from sgcli.segment.classic.regions import colour_gradient, to_lab
+    from sgcli.segment.classic.split import boundary_kind, split_region
+
+    h, w = 120, 160
+    height = np.zeros((h, w), np.float32)
+    low, high = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    low[30:90, 30:80] = True
+    high[40:80, 80:120] = True
+    height[low], height[high] = 0.03, 0.06
+    region = low | high
+    rgb = np.full((h, w, 3), 120, np.uint8)
+    lab = to_lab(rgb, 0.5)
+    grad = colour_gradient(lab)
+    hull = np.ones((h, w), bool)
+    jump = np.zeros((h, w), bool)
+    c = ClassicConfig()
+    parts, alts = split_region(c, region, lab, grad, height, hull, 50, 3, jump)
+    assert len(parts) == 2 and alts == []
+    parts_off, alts_off = split_region(ClassicConfig(cut_at_edges=False), region, lab, grad, height, hull, 50, 3, jump)
+    assert len(alts_off) == 1 and (alts_off[0] == region).all()
+    k5 = np.ones((5, 5), np.uint8)
+    grown = [cv2.dilate(m.astype(np.uint8), k5).astype(bool) for m in (low, high)]
+    assert boundary_kind(c, low, high, grown[0], grown[1], height, jump) == "edge"
+    flat = np.where(region, 0.03, 0).astype(np.float32)
+    assert boundary_kind(c, low, high, grown[0], grown[1], flat, jump) == "smooth"
+    jump[:, 78:82] = True  # an occlusion boundary between parts of the same height
+    assert boundary_kind(c, low, high, grown[0], grown[1], flat, jump) == "edge"

@@ -56,6 +56,8 @@ class ClassicConfig:
     split_pixels: int = 40000  # larger regions are height-split at a resolution of this many pixels
     split_on_table: float = 0.05  # least fraction of a region in the table's hull to split it
     smooth_step_m: float = 0.01  # parts meeting with a smaller height step also form a union (0: off)
+    edge_jump_fraction: float = 0.2  # a boundary this much depth jump is an occlusion edge
+    cut_at_edges: bool = True  # a split whose parts meet at depth edges keeps no pre-split region, no unions across
     # --- proposals ---
     alternatives: bool = True  # also emit lower-scored alternative masks (multi-granularity)
     alternative_factor: float = 0.5  # score of an alternative relative to its primary

@@ -54,7 +54,7 @@ from sgcli.segment.classic.regions import (
     solidity,
     to_lab,
 )
-from sgcli.segment.classic.split import split_region
+from sgcli.segment.classic.split import boundary_kind, split_region
 from sgcli.segment.grabcut import grabcut_foreground
 
 
@@ -133,7 +133,7 @@ def rgbd_candidates(
         region = fill_object_holes(region, lab, table, height, c.table_band_m)
         if c.thin_grabcut_px > 0 and region.sum() < c.thin_max_region * h * w:
             region = colour_cut(rgb, region, odd(c.thin_grabcut_px * scale))
-        parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth)
+        parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth, jump)
         for part in parts:
             regions.append((part, region_score(c, part, height)))
         if c.smooth_step_m > 0 and len(parts) > 2:
@@ -142,7 +142,7 @@ def rgbd_candidates(
         for alt in alts:
             alternatives.append((alt, c.alternative_factor * region_score(c, alt, height)))
     if c.alternatives:
-        alternatives.extend(touching_unions(c, regions, height, scale))
+        alternatives.extend(touching_unions(c, regions, height, jump, scale))
     plane_area = int(plane.sum())
     ordered = sorted(regions, key=lambda r: -r[1])
     if c.alternatives:
@@ -384,10 +384,11 @@ def smooth_unions(
     A split is right where two objects meet at a depth edge (an occlusion
     jump, or a step of their heights); the splitter also cuts one object
     with a complex relief (a drill: handle, body, battery) into fragments
-    whose shared boundary is smooth. Two parts are *joined* when the heights
-    on either side of their boundary (medians over a thin band each side)
-    differ by less than ``smooth_step_m`` and under a fifth of the band is a
-    depth jump; every connected group of two or more joined parts is one
+    whose shared boundary is smooth. Two parts are *joined* when they meet on
+    one surface (``sgcli.segment.classic.split.boundary_kind``: the heights on
+    either side of their boundary, medians over a thin band each side, differ
+    by less than ``smooth_step_m`` and under ``edge_jump_fraction`` of the band
+    is a depth jump); every connected group of two or more joined parts is one
     more proposal, ranked with the primaries (the fragments stay too).
 
     Args:
@@ -407,18 +408,7 @@ def smooth_unions(
 
     for i in range(n):
         for j in range(i + 1, n):
-            side_j = grown[i] & parts[j]  # j's pixels along the boundary
-            if side_j.sum() < 4:
-                continue
-            side_i = grown[j] & parts[i]
-            hi, hj = height[side_i], height[side_j]
-            hi, hj = hi[np.isfinite(hi)], hj[np.isfinite(hj)]
-            if len(hi) < 4 or len(hj) < 4:
-                continue
-            edge = side_i | side_j
-            if jump[edge].mean() >= 0.2:
-                continue
-            if abs(float(np.median(hi)) - float(np.median(hj))) < c.smooth_step_m:
+            if boundary_kind(c, parts[i], parts[j], grown[i], grown[j], height, jump) == "smooth":
                 parent[find(i)] = find(j)
     groups: dict[int, list[int]] = {}
     for i in range(n):
@@ -434,9 +424,18 @@ def smooth_unions(
 
 
 def touching_unions(
-    c: ClassicConfig, regions: list[tuple[np.ndarray, float]], height: np.ndarray, scale: float
+    c: ClassicConfig,
+    regions: list[tuple[np.ndarray, float]],
+    height: np.ndarray,
+    jump: np.ndarray,
+    scale: float,
 ) -> list[tuple[np.ndarray, float]]:
-    """Unions of touching region pairs, as alternative proposals."""
+    """Unions of touching region pairs, as alternative proposals (in case a cut was wrong).
+
+    With ``cut_at_edges``, not across a depth edge (a jump or a height step,
+    ``sgcli.segment.classic.split.boundary_kind``): there one object occludes
+    or stands before the other and the cut is right.
+    """
     if len(regions) < 2:
         return []
     side = odd(3 * scale)
@@ -450,6 +449,10 @@ def touching_unions(
                 continue
             if not (grown[i] & regions[j][0]).any():
                 continue
+            if c.cut_at_edges:
+                kind = boundary_kind(c, regions[i][0], regions[j][0], grown[i], grown[j], height, jump)
+                if kind == "edge":
+                    continue
             union = regions[i][0] | regions[j][0]
             out.append((union, c.alternative_factor * region_score(c, union, height)))
     return out

@@ -49,14 +49,24 @@ def split_region(
     hull: np.ndarray,
     min_px: int,
     depth: int,
+    jump: np.ndarray | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Split one region where it clearly holds several objects: by height, then colour.
+
+    The region before a split stays as an alternative proposal (in case the
+    cut was wrong) unless the parts meet at a depth edge: where at least
+    boundary between touching parts is a depth edge (a jump or a height step,
+    :func:`boundary_kind`), one object occludes or stands before the other and the
+    cut is right (:func:`cut_at_depth_edges`, ``cut_at_edges``). On the real
+    Kinect frame the region of the cup with the glue bottle otherwise won the
+    glue's selection.
 
     Args:
         region: (H, W) bool; lab: (H, W, 3) weighted Lab; grad: (H, W) colour
             gradient; height: (H, W) float32 metres (NaN unknown); hull: (H, W)
             bool, the table's convex hull.
-        min_px: smallest part (px); depth: split levels left.
+        min_px: smallest part (px); depth: split levels left; jump: (H, W) bool
+            depth discontinuities, or None (the region before a split always stays).
 
     Returns:
         (primary masks, alternative masks), full-size (H, W) bool.
@@ -102,12 +112,61 @@ def split_region(
         full.append(m)
     if verdict == "maybe":
         return [region], full
-    primaries, alternatives = [], [region]
+    certain = c.cut_at_edges and jump is not None and cut_at_depth_edges(c, full, height, jump, 5)
+    primaries, alternatives = [], [] if certain else [region]
     for m in full:
-        p, a = split_region(c, m, lab, grad, height, hull, min_px, depth - 1)
+        p, a = split_region(c, m, lab, grad, height, hull, min_px, depth - 1, jump)
         primaries.extend(p)
         alternatives.extend(a)
     return primaries, alternatives
+
+
+def boundary_kind(
+    c: ClassicConfig,
+    a: np.ndarray,
+    b: np.ndarray,
+    grown_a: np.ndarray,
+    grown_b: np.ndarray,
+    height: np.ndarray,
+    jump: np.ndarray,
+) -> str | None:
+    """How two touching parts meet: ``"edge"`` (a depth edge), ``"smooth"`` (one surface) or None.
+
+    The band is each part's pixels within the other's dilation (``grown_*``).
+    A depth edge: ``edge_jump_fraction`` or more of the band is a depth jump
+    (an occlusion), or the median heights of the two sides differ by
+    ``smooth_step_m`` or more (a step, e.g. a cup before a taller bottle).
+    None: not touching, or fewer than 4 known heights on a side.
+
+    Args:
+        a, b: (H, W) bool parts; height: (H, W) float32 metres, NaN unknown;
+            jump: (H, W) bool depth discontinuities.
+    """
+    side_b, side_a = grown_a & b, grown_b & a
+    if side_b.sum() < 4:
+        return None
+    ha, hb = height[side_a], height[side_b]
+    ha, hb = ha[np.isfinite(ha)], hb[np.isfinite(hb)]
+    if len(ha) < 4 or len(hb) < 4:
+        return None
+    if jump[side_a | side_b].mean() >= c.edge_jump_fraction:
+        return "edge"
+    return "smooth" if abs(float(np.median(ha)) - float(np.median(hb))) < c.smooth_step_m else "edge"
+
+
+def cut_at_depth_edges(
+    c: ClassicConfig, parts: list[np.ndarray], height: np.ndarray, jump: np.ndarray, band_px: int
+) -> bool:
+    """Whether the parts touch and every boundary between touching parts is a depth edge."""
+    k = kernel(band_px)
+    grown = [cv2.dilate(p.astype(np.uint8), k).astype(bool) for p in parts]
+    kinds = [
+        boundary_kind(c, parts[i], parts[j], grown[i], grown[j], height, jump)
+        for i in range(len(parts))
+        for j in range(i + 1, len(parts))
+    ]
+    kinds = [kd for kd in kinds if kd is not None]
+    return bool(kinds) and all(kd == "edge" for kd in kinds)
 
 
 def height_split(
