@@ -28,7 +28,7 @@ import numpy as np
 
 from sgcli.errors import ConfigError, DataError, check_number
 from sgcli.fewshot.crops import CropConfig, masked_crops
-from sgcli.fewshot.ranking import prototype, rank
+from sgcli.fewshot.ranking import HUBNESS, prototype, rank
 from sgcli.fewshot.registry import build_embedder
 from sgcli.geometry.camera import (
     Plane,
@@ -169,6 +169,8 @@ class Pipeline:
             chosen mask across its minor axis.
         threshold: multi-instance threshold: no candidate at or above it means
             "target not found" (``found`` False); None always takes the best.
+        hubness: hubness reduction of the ranking (``sgcli.fewshot.ranking``):
+            ``none`` (the paper's cosine, default), ``centre`` or ``csls``.
         max_opening: the gripper's stroke in metres (default 0.08, the Franka
             hand): the best ranked grasp that opens no wider is returned; none
             fits -> ``found`` False with a ``reason``.
@@ -193,16 +195,20 @@ class Pipeline:
         seed: int = 0,
         max_opening: float = DEFAULT_MAX_OPENING_M,
         finger_depth: float = DEFAULT_FINGER_DEPTH_M,
+        hubness: str = "none",
     ) -> None:
         if not max_opening > 0:
             raise ConfigError(f"--max-opening must be > 0 metres, got {max_opening}")
         if not finger_depth >= 0:
             raise ConfigError(f"--finger-depth must be >= 0 metres, got {finger_depth}")
         check_number("--threshold", threshold, minimum=-1, maximum=1)  # a cosine similarity
+        if hubness not in HUBNESS:
+            raise ConfigError(f"--hubness {hubness!r}: use one of {', '.join(HUBNESS)}")
         self.segmentator = build_segmentator(segmentator, None, device=device, **(segmentator_options or {}))
         self.embedder = build_embedder(embedder, device=device, **(embedder_options or {}))
         self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None
         self.threshold = threshold
+        self.hubness = hubness
         self.filter_config = filter_config.for_segmentator(self.segmentator.flat_min_area)
         self.crop_config = crop_config
         self.seed = seed
@@ -268,7 +274,7 @@ class Pipeline:
         masks = rle_utils.decode(candidates.rles)
         crops, crop_masks = masked_crops(rgb, masks, self.embedder.input_size, self.crop_config)
         features = self.embedder.embed(crops, crop_masks)
-        ranking = rank(features, proto, self.threshold)
+        ranking = rank(features, proto, self.threshold, self.hubness)
         sims = features @ proto
         boxes = candidates.boxes
         listed = [

@@ -23,12 +23,14 @@ from sgcli.cli.options import (
     SegmentatorOpt,
     SplitFileOpt,
     SupportModeOpt,
+    choice,
     refuse_foreign_options,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import CropConfig
 from sgcli.fewshot.finetune import FinetuneConfig
+from sgcli.fewshot.ranking import HUBNESS
 from sgcli.fewshot.registry import build_embedder
 from sgcli.stages.score import ScoreRequest, run_calibration, run_score
 
@@ -53,6 +55,7 @@ def score(
     min_area: Annotated[float | None, typer.Option(help="Fraction of the frame a query class and support must cover.")] = None,
     multi_instance: Annotated[bool, typer.Option(help="Keep every candidate above --threshold; 'absent' when none.")] = False,
     threshold: Annotated[float | None, typer.Option(help="Cosine similarity threshold of --multi-instance.")] = None,
+    hubness: Annotated[choice(HUBNESS), typer.Option(help="Hubness reduction of the ranking: none (the paper's cosine), centre or csls (docs/score.md).")] = "none",
     calibrate: Annotated[bool, typer.Option(help="Pick --threshold on this (validation) split and print its precision/recall.")] = False,
     checkpoint: Annotated[Path | None, typer.Option(help="PMF best.pth or DINO backbone .pth.", rich_help_panel=MODEL)] = None,
     arch: Annotated[str | None, typer.Option(help="ViT arch (default: read from the checkpoint).", rich_help_panel=MODEL)] = None,
@@ -81,7 +84,7 @@ def score(
         request = ScoreRequest(
             reader, backend, cache, split, run_fold, run_shots, episodes, seed, segmentator,
             CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
-            force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr),
+            force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr), hubness,
         )  # fmt: skip
         fold_part = "" if run_fold is None else f"fold {run_fold}, "  # an unfolded split has none
         label = "" if len(runs) == 1 else f"{fold_part}{run_shots}-shot: "

@@ -28,7 +28,7 @@ from sgcli.fewshot.base import Embedder, l2_normalise
 from sgcli.fewshot.calibrate import Calibration, best_similarity, calibrate
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.finetune import FinetuneConfig
-from sgcli.fewshot.ranking import TOP_K, prototype, rank
+from sgcli.fewshot.ranking import HUBNESS, TOP_K, prototype, rank
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
 from sgcli.store.episodes import episodes_sources, write_episodes
@@ -57,6 +57,7 @@ class ScoreRequest:
     threshold: float | None = None  # multi-instance: keep every candidate at or above it
     force: bool = False
     finetune: FinetuneConfig = FinetuneConfig(steps=0)
+    hubness: str = "none"  # hubness reduction of the ranking (sgcli.fewshot.ranking.HUBNESS)
 
     def __post_init__(self) -> None:
         check_number("--shots", self.shots, minimum=1, integer=True)
@@ -64,6 +65,8 @@ class ScoreRequest:
         check_number("--min-area", self.min_area, minimum=0, below=1)
         check_number("--threshold", self.threshold, minimum=-1, maximum=1)  # a cosine similarity
         check_number("--crop-margin", self.crop_config.margin, minimum=0)
+        if self.hubness not in HUBNESS:
+            raise ConfigError(f"--hubness {self.hubness!r}: use one of {', '.join(HUBNESS)}")
         check_number("--finetune-steps", self.finetune.steps, minimum=0, integer=True)
         if self.finetune.steps:
             check_number("--finetune-lr", self.finetune.lr, above=0)
@@ -211,7 +214,9 @@ def finetuned_features(
     return features
 
 
-def rank_episodes(episodes, candidates: CandidateStore, features_of, threshold: float | None) -> EpisodeResults:
+def rank_episodes(
+    episodes, candidates: CandidateStore, features_of, threshold: float | None, hubness: str = "none"
+) -> EpisodeResults:
     """The classifier's choice for every episode; ``features_of(episode)`` gives (supports, candidates)."""
     n = len(episodes)
     chosen_row = np.full(n, -1, np.int64)
@@ -223,7 +228,7 @@ def rank_episodes(episodes, candidates: CandidateStore, features_of, threshold: 
     for i, episode in enumerate(episodes):
         supports, features = features_of(episode)
         first_row = candidates.rows_of(episode.query).start
-        result = rank(features, prototype(supports), threshold)
+        result = rank(features, prototype(supports), threshold, hubness)
         n_candidates[i] = len(features)
         if result.chosen >= 0:
             chosen_row[i] = first_row + result.chosen
@@ -278,7 +283,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
             )
         else:
             features_of = cached_features(embeddings)
-        results = rank_episodes(episodes, candidates, features_of, request.threshold)
+        results = rank_episodes(episodes, candidates, features_of, request.threshold, request.hubness)
         rank_seconds = time.perf_counter() - start
         protocol = dataset.episode_protocol(request.split)
         results.attrs = {
@@ -293,6 +298,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
             "segmentator": request.segmentator,
             "embedder": embedder.name,
             "threshold": math.nan if request.threshold is None else request.threshold,
+            "hubness": request.hubness,
             "candidates_hash": candidates.attrs.get("config_hash", ""),
             "embeddings_hash": embeddings.candidate_attrs.get("config_hash", ""),
             "finetune": json.dumps(finetune.to_json()),

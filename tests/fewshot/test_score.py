@@ -119,3 +119,29 @@ def test_multi_instance_threshold(proposed):
 def test_missing_candidates_is_refused(synth_root, tmp_path):
     with pytest.raises(SgcliError, match="sgcli propose"):
         run_score(ScoreRequest(GraspNetDataset(synth_root), HandcraftedEmbedder(), tmp_path, "seen", None, 1, 5, 0))
+
+
+def test_hubness_option_reaches_the_ranking(proposed):
+    """``--hubness`` ranks by the adjusted scores and is recorded; "none" is the cosine; bad names refused."""
+    from sgcli.errors import ConfigError
+    from sgcli.fewshot.ranking import prototype, similarities
+    from sgcli.stages.score import cached_features
+    from sgcli.store.embeddings import EmbeddingStore
+
+    dataset, cache = proposed
+    results = {}
+    for hub in ("none", "centre"):
+        summary = run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache, "10i", 0, 1, 30, 0, "classic", hubness=hub))
+        results[hub] = read_episodes(summary.episodes_path)
+        assert results[hub].attrs["hubness"] == hub
+    paths = CacheLayout.of(cache, dataset).run("classic", "handcrafted")
+    features_of = cached_features(EmbeddingStore(paths.embeddings, paths.support_embeddings))
+    with CandidateStore(paths.candidates) as store:
+        for hub, res in results.items():
+            for e, row, sim in zip(res.episodes, res.chosen_row, res.similarity):
+                supports, feats = features_of(e)
+                scores = similarities(feats, prototype(supports), hub)
+                assert row - store.rows_of(e.query).start == int(np.argmax(scores))
+                np.testing.assert_allclose(sim, scores.max(), rtol=1e-5)
+    with pytest.raises(ConfigError, match="hubness"):
+        ScoreRequest(dataset, HandcraftedEmbedder(), cache, "10i", 0, 1, 30, 0, "classic", hubness="mean")
