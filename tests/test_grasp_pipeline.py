@@ -334,3 +334,13 @@ def test_cli_stroke_exit_3_with_a_reason(tilted, tmp_path):
     assert "ranked grasp" in result.output
     result = invoke(*base, "--max-opening", -1)
     assert result.exit_code == 2 and "--max-opening must be > 0" in result.output
+
+
+def test_pipeline_hubness_is_validated_and_kept():
+    from sgcli.errors import ConfigError
+    from sgcli.pipeline import Pipeline
+
+    assert Pipeline().hubness == "none"
+    assert Pipeline(hubness="csls").hubness == "csls"
+    with pytest.raises(ConfigError, match="hubness"):
+        Pipeline(hubness="mean")
