@@ -25,11 +25,13 @@ Usage::
 
     python benchmarks/bench_realframes.py [--repeats 3] [--shared ../shared] [--pictures DIR --tag after]
 
-``--pictures DIR`` also writes two episode figures (``sgcli.report.drawing.episode_figure``,
+``--pictures DIR`` also writes four episode figures (``sgcli.report.drawing.episode_figure``,
 what ``sgcli show`` draws; ``show`` itself reads episodes of a dataset, which these
 two lone frames are not): ``classic-kinect-TAG.jpg`` (the cup's box support, every
-kept candidate outlined, the chosen one filled) and ``classic-ocid-TAG.jpg`` (the
-pink box under the darker support, the ground truth dashed).
+kept candidate outlined, the chosen one filled), ``classic-kinect-plug-TAG.jpg`` and
+``classic-kinect-glue-TAG.jpg`` (the same for the flat plug and the glue bottle, at 0.6
+of the size) and
+``classic-ocid-TAG.jpg`` (the pink box under the darker support, the ground truth dashed).
 """
 
 from __future__ import annotations
@@ -140,7 +142,9 @@ def main() -> None:
 def draw_pictures(F, folder: Path, tag: str, ocid, ocid_masks, kinect, kinect_masks, emb, box_masks) -> None:
     """Two episode figures of the real frames (see the module docstring)."""
 
-    def write(path: Path, figure: np.ndarray) -> None:  # JPEG: a fifth of the PNG's size
+    def write(path: Path, figure: np.ndarray, scale: float = 1.0) -> None:  # JPEG: a fifth of the PNG's size
+        if scale != 1.0:
+            figure = cv2.resize(figure, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         cv2.imwrite(str(path), np.ascontiguousarray(figure[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
     from sgcli.fewshot.ranking import prototype, rank
     from sgcli.report.drawing import episode_figure
@@ -151,19 +155,23 @@ def draw_pictures(F, folder: Path, tag: str, ocid, ocid_masks, kinect, kinect_ma
 
     folder.mkdir(parents=True, exist_ok=True)
     label, box_mask = list(box_masks.items())[-1]
-    j = F.KINECT_NAMES.index("cup")
     rgb = kinect.frame.rgb
-    support = box_mask(rgb, tuple(kinect.boxes[j]))
     feats = F.embed_masks(emb, rgb, kinect_masks)
-    chosen = rank(feats, prototype(F.embed_masks(emb, rgb, support[None]))).chosen
-    right = bool(F.kinect_cover_matrix(kinect, kinect_masks)[chosen, j]) if chosen >= 0 else False
-    figure = episode_figure(
-        rgb, list(kinect_masks), chosen, heat(kinect_masks, chosen), [(rgb, support)],
-        title=f"classic + handcrafted ({tag}): Kinect frame, target the cup",
-        lines=[f"{len(kinect_masks)} kept candidates; support: the cup's box, {label}; "
-               f"chosen #{chosen}: {'the cup' if right else 'not the cup'}"],
-    )
-    write(folder / f"classic-kinect-{tag}.jpg", figure)
+    cover = F.kinect_cover_matrix(kinect, kinect_masks)
+    # the cup (issue 13's interior fill); the plug and the glue (the flat-object and depth-edge rules)
+    for name, suffix in (("cup", ""), ("plug", "-plug"), ("glue", "-glue")):
+        j = F.KINECT_NAMES.index(name)
+        support = box_mask(rgb, tuple(kinect.boxes[j]))
+        chosen = rank(feats, prototype(F.embed_masks(emb, rgb, support[None]))).chosen
+        right = bool(cover[chosen, j]) if chosen >= 0 else False
+        found = "on a kept candidate" if cover[:, j].any() else "on no kept candidate"
+        figure = episode_figure(
+            rgb, list(kinect_masks), chosen, heat(kinect_masks, chosen), [(rgb, support)],
+            title=f"classic + handcrafted ({tag}): Kinect frame, target the {name}",
+            lines=[f"{len(kinect_masks)} kept candidates; the {name} {found}; support: its box, {label}; "
+                   f"chosen #{chosen}: {'the ' + name if right else 'not the ' + name}"],
+        )
+        write(folder / f"classic-kinect{suffix}-{tag}.jpg", figure, 1.0 if name == "cup" else 0.6)
     instance = 12  # the pink box
     crop_rgb, crop_mask = F.TRANSFORMS["darker"](*F.instance_crop(ocid, instance))
     feats = F.embed_masks(emb, ocid.rgb, ocid_masks)
