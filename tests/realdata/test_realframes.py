@@ -8,7 +8,8 @@ transforms; Kinect 7/9 objects covered, the cup only its rim; 3/9 right with
 the box taken as the support mask) and the figures after it (11/13; 8 hits under
 every transform; 8/9; 6/9 with GrabCut box masks; 9/9 and 7/9 with the flat-object
 rules: GrabCut in a small object's region, the filter's flat-object floor; 8/9 with
-no union across a depth edge), so that a regression fails them.
+no union across a depth edge; OCID 9/13 at IoU 0.75 and 53 hits with the unions of
+two faces of a box), so that a regression fails them.
 """
 
 from __future__ import annotations
@@ -46,15 +47,15 @@ def test_ocid_recall(ocid):
     ious = F.ocid_best_ious(frame, masks)
     print(f"\nOCID recall: {(ious >= 0.5).sum()}/13 at 0.5, {(ious >= 0.75).sum()}/13 at 0.75")
     assert (ious >= 0.5).sum() >= 10  # before issue 13: 7
-    assert (ious >= 0.75).sum() >= 7  # before: 6
+    assert (ious >= 0.75).sum() >= 9  # before: 6; 7 before the unions of faces (4 and 12, two boxes)
 
 
 def test_ocid_selection_under_support_transforms(ocid, embedder):
     frame, masks = ocid
     hits = {t: int(F.ocid_selection(frame, masks, embedder, t).sum()) for t in F.TRANSFORMS}
     print(f"\nOCID selection hits /13: {hits}")
-    assert min(hits.values()) >= 7  # before: 5 (darker, white balance)
-    assert sum(hits.values()) >= 44  # before: 34 of 78
+    assert min(hits.values()) >= 8  # before: 5 (darker, white balance); 7 before the unions of faces
+    assert sum(hits.values()) >= 52  # before: 34 of 78; 48 before the unions of faces
 
 
 def test_ocid_selection_with_true_masks(ocid, embedder):

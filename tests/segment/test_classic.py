@@ -307,3 +307,26 @@ def test_a_split_at_a_depth_edge_keeps_no_union():
     assert boundary_kind(c, low, high, grown[0], grown[1], flat, jump) == "smooth"
     jump[:, 78:82] = True  # an occlusion boundary between parts of the same height
     assert boundary_kind(c, low, high, grown[0], grown[1], flat, jump) == "edge"
+
+
+def test_face_unions_join_two_faces_of_a_box_not_two_objects():
+    """Two faces of one box (a rectangle cut in two) are joined; two objects side by side that make an
+    L, a pair of regions apart and two overlapping ones are not."""
+    from sgcli.segment.classic.colour import face_unions
+
+    def rect(y0, y1, x0, x1):
+        m = np.zeros((100, 120), bool)
+        m[y0:y1, x0:x1] = True
+        return m
+
+    top, front = rect(10, 30, 10, 60), rect(30, 60, 10, 60)  # one box: a top and a front face
+    side = rect(60, 90, 10, 30)  # below the front's left part only: an L with it
+    far = rect(10, 40, 90, 110)
+    overlapping = rect(20, 50, 30, 70)
+    regions = [(0.6, top, True), (0.4, front, True), (0.5, side, True), (0.3, far, True), (0.2, overlapping, True)]
+    unions = face_unions(ClassicConfig(), regions)
+    assert len(unions) == 1
+    score, mask, on_table = unions[0]
+    assert (mask == (top | front)).all() and on_table
+    assert score == pytest.approx(0.5)
+    assert face_unions(ClassicConfig(group_solidity=1.01), regions) == []

@@ -105,16 +105,70 @@ def colour_candidates(c: ClassicConfig, rgb: np.ndarray) -> list[Candidate]:
 
     ranked = sorted(scored, key=lambda t: (not t[3], -t[0]))
     ranked = [t for t in ranked if big(t)] + [t for t in ranked if not big(t)]
-    for score, mask, members, _ in ranked[: c.max_proposals + 20]:
+    regions: list[tuple[float, np.ndarray, bool]] = []  # (score, working-size mask, on the table)
+    for score, mask, members, inside in ranked[: c.max_proposals + 20]:
         if members is not None:
             lut = np.zeros(int(mask.max()) + 1, bool)
             lut[members] = True
             mask = lut[mask]
-        mask = fill_holes(largest_blob(mask))
+        regions.append((score, fill_holes(largest_blob(mask)), inside))
+    if c.group_faces:
+        unions = face_unions(c, [r for r in regions if r[2]])
+        big_first = [r for r in regions if r[1].sum() >= c.budget_region * total]
+        rest = [r for r in regions if r[1].sum() < c.budget_region * total]
+        regions = sorted(big_first + unions, key=lambda r: (not r[2], -r[0])) + rest
+    for score, mask, _ in regions:
         full = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
         if 0 < full.sum() < plane_area:
             candidates.append(Candidate(full.astype(bool), max(0.01, score)))
     return candidates
+
+
+def face_unions(
+    c: ClassicConfig, regions: list[tuple[float, np.ndarray, bool]]
+) -> list[tuple[float, np.ndarray, bool]]:
+    """Unions of two regions that look like two faces (or two printed parts) of one object.
+
+    A printed box comes out of the colour hierarchy as its faces or its print's
+    colour patches: they do not merge by colour before the box merges with its
+    neighbours. Two regions are joined when they barely overlap (under a tenth
+    of the smaller), share a boundary of at least ``group_shared`` of the
+    smaller one's outline, and their union is compact: solidity at least
+    ``group_solidity`` and no less than the less compact part's (two faces of
+    a box make a box; an object and the one beside it make an L or a
+    notch). Each union is scored as the mean of its parts (the lower of the two put
+    the unions past the proposal budget).
+
+    Args:
+        regions: (score, (h, w) bool working-size mask, on the table).
+    """
+    k3 = kernel(3)
+    masks = [m for _, m, _ in regions]
+    areas = [int(m.sum()) for m in masks]
+    rings = [cv2.dilate(m.astype(np.uint8), k3).astype(bool) & ~m for m in masks]
+    boxes = [cv2.boundingRect(r.astype(np.uint8)) for r in rings]
+    outlines = [int(r.sum()) for r in rings]
+    compact = [solidity(m) for m in masks]
+    out = []
+    for i in range(len(masks)):
+        for j in range(i + 1, len(masks)):
+            (xi, yi, wi, hi), (xj, yj, wj, hj) = boxes[i], boxes[j]
+            if xi > xj + wj or xj > xi + wi or yi > yj + hj or yj > yi + hi:
+                continue
+            # the work on the two boxes' joint extent only
+            x0, y0 = min(xi, xj), min(yi, yj)
+            win = (slice(y0, max(yi + hi, yj + hj)), slice(x0, max(xi + wi, xj + wj)))
+            a, b = masks[i][win], masks[j][win]
+            if (a & b).sum() > 0.1 * min(areas[i], areas[j]):
+                continue
+            outline = outlines[i] if areas[i] <= areas[j] else outlines[j]
+            if (rings[i][win] & b).sum() < c.group_shared * outline:
+                continue
+            s = solidity(a | b)
+            if s < c.group_solidity or s < min(compact[i], compact[j]):
+                continue
+            out.append((0.5 * (regions[i][0] + regions[j][0]), masks[i] | masks[j], True))
+    return out
 
 
 def adjacency_graph(

@@ -72,6 +72,9 @@ class ClassicConfig:
     plane_link_delta: float = 7.0  # most distance of two neighbouring superpixels of the table
     plane_edge_weight: float = 0.5  # weight of their boundary's colour gradient in that distance
     max_region: float = 0.3  # largest colour-path candidate, fraction of the image
+    group_faces: bool = True  # colour path: also propose unions of two regions that form one compact shape
+    group_solidity: float = 0.85  # least solidity of such a union
+    group_shared: float = 0.15  # least shared boundary, fraction of the smaller region's outline
     budget_region: float = 0.003  # colour path: smaller candidates go after the others (the filter's min area)
     seed: int = 0  # RANSAC sampling seed
 
