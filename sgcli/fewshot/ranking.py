@@ -25,9 +25,10 @@ with its ``CSLS_K`` most similar other candidates (the prototype's own term is
 the same for every candidate and drops out). The reported similarity is then
 the adjusted score. Default ``"none"``: the paper's rule, for every embedder
 (the PMF and DINO paths stay paper-faithful). Centring helps the handcrafted
-embedder on the real frames but costs the synthetic demo 6 points of 1-shot
-mIoU (docs/score.md), so it is not the default of any embedder and the
-``score`` stage does not pass it yet.
+embedder on the real frames (3 of 78 OCID trials) but costs the synthetic demo
+9 points of 1-shot mIoU (docs/score.md), so it is not the default of any
+embedder; ``sgcli score --hubness``, ``sgcli grasp --hubness`` and
+``Pipeline(hubness=...)`` pass it.
 """
 
 from __future__ import annotations
