@@ -248,3 +248,85 @@ def test_config_is_json_and_validated():
         ClassicConfig(min_height_m=0.0)
     with pytest.raises(ConfigError):
         ClassicConfig(max_proposals=0)
+
+
+def test_colour_cut_realigns_a_small_region_with_its_colour():
+    """A flat object found from depth registered a few pixels off its colour (a Kinect's offset): the
+    region holds table on one side and misses the object's edge on the other; the GrabCut seeded by it
+    follows the object's colour; a region whose cut would be far off stays as it is."""
+    from sgcli.segment.classic.rgbd import colour_cut
+
+    rng = np.random.default_rng(0)
+    rgb = np.clip(rng.normal((20, 120, 120), 6, (120, 160, 3)), 0, 255).astype(np.uint8)  # teal cloth
+    obj = np.zeros((120, 160), np.uint8)
+    cv2.ellipse(obj, (80, 60), (12, 30), 20, 0, 360, 1, -1)
+    obj = obj.astype(bool)
+    rgb[obj] = np.clip(rng.normal((30, 90, 210), 6, (obj.sum(), 3)), 0, 255).astype(np.uint8)  # blue
+    shifted = np.roll(obj, 4, axis=1)  # the depth's region, 4 px to the right
+
+    def iou(a, b):
+        return (a & b).sum() / (a | b).sum()
+
+    cut = colour_cut(rgb, shifted, 5)
+    assert iou(shifted, obj) < 0.8
+    assert iou(cut, obj) > 0.9
+    np.testing.assert_array_equal(cut, colour_cut(rgb, shifted, 5))
+    plain = np.full_like(rgb, 128)  # no colour to follow: GrabCut's cut is arbitrary, the region stays
+    kept = colour_cut(plain, shifted, 5)
+    assert iou(kept, shifted) > 0.5
+
+
+def test_a_split_at_a_depth_edge_keeps_no_union():
+    """Two touching boxes, 30 and 60 mm high: the height split cuts them at the step; with
+    ``cut_at_edges`` the region before the split is no alternative (the cut is right), without it it is.
+    Two parts of one surface meet "smooth", the step is an "edge"."""
+    from sgcli.segment.classic.regions import colour_gradient, to_lab
+    from sgcli.segment.classic.split import boundary_kind, split_region
+
+    h, w = 120, 160
+    height = np.zeros((h, w), np.float32)
+    low, high = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    low[30:90, 30:80] = True
+    high[40:80, 80:120] = True
+    height[low], height[high] = 0.03, 0.06
+    region = low | high
+    rgb = np.full((h, w, 3), 120, np.uint8)
+    lab = to_lab(rgb, 0.5)
+    grad = colour_gradient(lab)
+    hull = np.ones((h, w), bool)
+    jump = np.zeros((h, w), bool)
+    c = ClassicConfig()
+    parts, alts = split_region(c, region, lab, grad, height, hull, 50, 3, jump)
+    assert len(parts) == 2 and alts == []
+    parts_off, alts_off = split_region(ClassicConfig(cut_at_edges=False), region, lab, grad, height, hull, 50, 3, jump)
+    assert len(alts_off) == 1 and (alts_off[0] == region).all()
+    k5 = np.ones((5, 5), np.uint8)
+    grown = [cv2.dilate(m.astype(np.uint8), k5).astype(bool) for m in (low, high)]
+    assert boundary_kind(c, low, high, grown[0], grown[1], height, jump) == "edge"
+    flat = np.where(region, 0.03, 0).astype(np.float32)
+    assert boundary_kind(c, low, high, grown[0], grown[1], flat, jump) == "smooth"
+    jump[:, 78:82] = True  # an occlusion boundary between parts of the same height
+    assert boundary_kind(c, low, high, grown[0], grown[1], flat, jump) == "edge"
+
+
+def test_face_unions_join_two_faces_of_a_box_not_two_objects():
+    """Two faces of one box (a rectangle cut in two) are joined; two objects side by side that make an
+    L, a pair of regions apart and two overlapping ones are not."""
+    from sgcli.segment.classic.colour import face_unions
+
+    def rect(y0, y1, x0, x1):
+        m = np.zeros((100, 120), bool)
+        m[y0:y1, x0:x1] = True
+        return m
+
+    top, front = rect(10, 30, 10, 60), rect(30, 60, 10, 60)  # one box: a top and a front face
+    side = rect(60, 90, 10, 30)  # below the front's left part only: an L with it
+    far = rect(10, 40, 90, 110)
+    overlapping = rect(20, 50, 30, 70)
+    regions = [(0.6, top, True), (0.4, front, True), (0.5, side, True), (0.3, far, True), (0.2, overlapping, True)]
+    unions = face_unions(ClassicConfig(), regions)
+    assert len(unions) == 1
+    score, mask, on_table = unions[0]
+    assert (mask == (top | front)).all() and on_table
+    assert score == pytest.approx(0.5)
+    assert face_unions(ClassicConfig(group_solidity=1.01), regions) == []

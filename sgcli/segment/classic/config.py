@@ -36,6 +36,7 @@ class ClassicConfig:
     hole_colour_margin: float = 1.0  # joined if colour distance to object < margin * to table
     thin_colour_margin: float = 0.5  # plane-band pixel joins an object if colour dist < this * to table (0: off)
     thin_max_region: float = 0.004  # objects smaller than this fraction of the image take thin parts
+    thin_grabcut_px: int = 5  # such an object is cut again by GrabCut in a ring this wide (0: off)
     lightness_weight: float = 0.5  # weight of Lab L against a, b in every colour distance
     min_region: float = 0.001  # smallest proposal, fraction of the image
     # --- splitting touching objects (RGB-D) ---
@@ -55,6 +56,8 @@ class ClassicConfig:
     split_pixels: int = 40000  # larger regions are height-split at a resolution of this many pixels
     split_on_table: float = 0.05  # least fraction of a region in the table's hull to split it
     smooth_step_m: float = 0.01  # parts meeting with a smaller height step also form a union (0: off)
+    edge_jump_fraction: float = 0.2  # a boundary this much depth jump is an occlusion edge
+    cut_at_edges: bool = True  # a split whose parts meet at depth edges keeps no pre-split region, no unions across
     # --- proposals ---
     alternatives: bool = True  # also emit lower-scored alternative masks (multi-granularity)
     alternative_factor: float = 0.5  # score of an alternative relative to its primary
@@ -69,6 +72,9 @@ class ClassicConfig:
     plane_link_delta: float = 7.0  # most distance of two neighbouring superpixels of the table
     plane_edge_weight: float = 0.5  # weight of their boundary's colour gradient in that distance
     max_region: float = 0.3  # largest colour-path candidate, fraction of the image
+    group_faces: bool = True  # colour path: also propose unions of two regions that form one compact shape
+    group_solidity: float = 0.85  # least solidity of such a union
+    group_shared: float = 0.15  # least shared boundary, fraction of the smaller region's outline
     budget_region: float = 0.003  # colour path: smaller candidates go after the others (the filter's min area)
     seed: int = 0  # RANSAC sampling seed
 

@@ -13,7 +13,8 @@ into the rims lower than ``min_height_m`` (hysteresis down to
 ``rim_height_m``) and into the above-plane pixels the cut and the opening
 removed (:func:`grow_seeds`). A small object also grows into the plane-band
 pixels of its own colour beside it (a flat object's thin parts,
-:func:`thin_parts`). Holes of an object that look like the rim around them
+:func:`thin_parts`) and is cut again by colour, GrabCut seeded by its region
+(a flat object's depth is registered off its colour, :func:`colour_cut`). Holes of an object that look like the rim around them
 rather than like the table (a cup's inside), or lie below the plane band, are
 filled; a ring's hole, which shows the table, is not (:func:`fill_object_holes`).
 Each region is then split where it holds several touching objects
@@ -44,6 +45,7 @@ from sgcli.segment.classic.regions import (
     colour_gradient,
     convex_hull,
     crop_box,
+    fill_holes,
     kernel,
     largest_blob,
     nearest_index,
@@ -52,7 +54,8 @@ from sgcli.segment.classic.regions import (
     solidity,
     to_lab,
 )
-from sgcli.segment.classic.split import split_region
+from sgcli.segment.classic.split import boundary_kind, split_region
+from sgcli.segment.grabcut import grabcut_foreground
 
 
 def rgbd_candidates(
@@ -128,7 +131,9 @@ def rgbd_candidates(
         if region.sum() < min_px:
             continue
         region = fill_object_holes(region, lab, table, height, c.table_band_m)
-        parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth)
+        if c.thin_grabcut_px > 0 and region.sum() < c.thin_max_region * h * w:
+            region = colour_cut(rgb, region, odd(c.thin_grabcut_px * scale))
+        parts, alts = split_region(c, region, lab, grad, height, hull, min_px, c.max_split_depth, jump)
         for part in parts:
             regions.append((part, region_score(c, part, height)))
         if c.smooth_step_m > 0 and len(parts) > 2:
@@ -137,7 +142,7 @@ def rgbd_candidates(
         for alt in alts:
             alternatives.append((alt, c.alternative_factor * region_score(c, alt, height)))
     if c.alternatives:
-        alternatives.extend(touching_unions(c, regions, height, scale))
+        alternatives.extend(touching_unions(c, regions, height, jump, scale))
     plane_area = int(plane.sum())
     ordered = sorted(regions, key=lambda r: -r[1])
     if c.alternatives:
@@ -266,6 +271,41 @@ def thin_parts(
     return low & (dist <= reach) & (d_obj < c.thin_colour_margin * d_tab)
 
 
+def colour_cut(rgb: np.ndarray, region: np.ndarray, ring: int) -> np.ndarray:
+    """A small object's region cut again by colour: GrabCut seeded by the region.
+
+    A flat object's depth is only a few millimetres above the table's noise
+    and, on a Kinect, registered a few pixels off its colour: the region found
+    from depth holds the object's shadow on one side and misses its edge on
+    the other (the plug of the real Kinect frame, whose pose centre lay
+    outside it). GrabCut is seeded with the region's core (eroded) as sure
+    object, the region as probable object, a ring ``ring`` px wide around it
+    as probable background and the rest of a window as background. Its
+    largest blob, holes filled, replaces the region unless it keeps under half
+    of the region or more than doubles it (then the region stays).
+
+    Args:
+        rgb: (H, W, 3) uint8; region: (H, W) bool; ring: odd width in px.
+    """
+    ys, xs = crop_box(region, 3 * ring)
+    sub = region[ys, xs].astype(np.uint8)
+    near = cv2.dilate(sub, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring + 1, 2 * ring + 1)))
+    core = cv2.erode(sub, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
+    if not core.any():
+        return region
+    labels = np.full(sub.shape, cv2.GC_BGD, np.uint8)
+    labels[near > 0] = cv2.GC_PR_BGD
+    labels[sub > 0] = cv2.GC_PR_FGD
+    labels[core > 0] = cv2.GC_FGD
+    cut = fill_holes(largest_blob(grabcut_foreground(rgb[ys, xs], labels)))
+    area, kept = int(sub.sum()), int((cut & (sub > 0)).sum())
+    if kept < 0.5 * area or cut.sum() > 2 * area:
+        return region
+    out = np.zeros_like(region)
+    out[ys, xs] = cut
+    return out
+
+
 def fill_object_holes(
     region: np.ndarray,
     lab: np.ndarray,
@@ -344,10 +384,11 @@ def smooth_unions(
     A split is right where two objects meet at a depth edge (an occlusion
     jump, or a step of their heights); the splitter also cuts one object
     with a complex relief (a drill: handle, body, battery) into fragments
-    whose shared boundary is smooth. Two parts are *joined* when the heights
-    on either side of their boundary (medians over a thin band each side)
-    differ by less than ``smooth_step_m`` and under a fifth of the band is a
-    depth jump; every connected group of two or more joined parts is one
+    whose shared boundary is smooth. Two parts are *joined* when they meet on
+    one surface (``sgcli.segment.classic.split.boundary_kind``: the heights on
+    either side of their boundary, medians over a thin band each side, differ
+    by less than ``smooth_step_m`` and under ``edge_jump_fraction`` of the band
+    is a depth jump); every connected group of two or more joined parts is one
     more proposal, ranked with the primaries (the fragments stay too).
 
     Args:
@@ -367,18 +408,7 @@ def smooth_unions(
 
     for i in range(n):
         for j in range(i + 1, n):
-            side_j = grown[i] & parts[j]  # j's pixels along the boundary
-            if side_j.sum() < 4:
-                continue
-            side_i = grown[j] & parts[i]
-            hi, hj = height[side_i], height[side_j]
-            hi, hj = hi[np.isfinite(hi)], hj[np.isfinite(hj)]
-            if len(hi) < 4 or len(hj) < 4:
-                continue
-            edge = side_i | side_j
-            if jump[edge].mean() >= 0.2:
-                continue
-            if abs(float(np.median(hi)) - float(np.median(hj))) < c.smooth_step_m:
+            if boundary_kind(c, parts[i], parts[j], grown[i], grown[j], height, jump) == "smooth":
                 parent[find(i)] = find(j)
     groups: dict[int, list[int]] = {}
     for i in range(n):
@@ -394,9 +424,18 @@ def smooth_unions(
 
 
 def touching_unions(
-    c: ClassicConfig, regions: list[tuple[np.ndarray, float]], height: np.ndarray, scale: float
+    c: ClassicConfig,
+    regions: list[tuple[np.ndarray, float]],
+    height: np.ndarray,
+    jump: np.ndarray,
+    scale: float,
 ) -> list[tuple[np.ndarray, float]]:
-    """Unions of touching region pairs, as alternative proposals."""
+    """Unions of touching region pairs, as alternative proposals (in case a cut was wrong).
+
+    With ``cut_at_edges``, not across a depth edge (a jump or a height step,
+    ``sgcli.segment.classic.split.boundary_kind``): there one object occludes
+    or stands before the other and the cut is right.
+    """
     if len(regions) < 2:
         return []
     side = odd(3 * scale)
@@ -410,6 +449,10 @@ def touching_unions(
                 continue
             if not (grown[i] & regions[j][0]).any():
                 continue
+            if c.cut_at_edges:
+                kind = boundary_kind(c, regions[i][0], regions[j][0], grown[i], grown[j], height, jump)
+                if kind == "edge":
+                    continue
             union = regions[i][0] | regions[j][0]
             out.append((union, c.alternative_factor * region_score(c, union, height)))
     return out
