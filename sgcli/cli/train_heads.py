@@ -47,7 +47,7 @@ def train_heads_command(
     out: Annotated[Path | None, typer.Option(help="Checkpoint path (default: in the cache).")] = None,
     batch_size: Annotated[int | None, typer.Option(help="Batch size (default: the preset's).")] = None,
     lr: Annotated[float | None, typer.Option(help="Adam learning rate (default: the preset's).")] = None,
-    loss_region: Annotated[choice(LOSS_REGIONS), typer.Option(help="Where the angle and width losses count (all: FSG-Net's, every pixel with class weights; graspable: only where the decoder reads them).")] = "all",
+    loss_region: Annotated[choice(LOSS_REGIONS), typer.Option(help="Where the angle and width losses count (labelled: every pixel under a drawn grasp, every object's; graspable: the target's only, where the decoder reads them; all: FSG-Net's, every pixel with class weights, background included).")] = "labelled",
     keep: Annotated[choice(KEEP), typer.Option(help="Whose weights each head keeps (best: the best epoch on the held-out frames).")] = "last",
     validation_fraction: Annotated[float, typer.Option(help="Share of the split's frames held out for the per-epoch figures and the best epoch.")] = 0.1,
     width_classes: Annotated[str, typer.Option(help=f"Width classes: {' or '.join(WIDTH_CLASSES)} (fsg: FSG-Net's, class 0 = background and [0, 10); sgcli: class 0 = background only).")] = "fsg",

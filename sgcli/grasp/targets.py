@@ -30,6 +30,7 @@ class 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -185,6 +186,15 @@ def select_grasps(scores: np.ndarray, object_ids: np.ndarray, selection: str, ma
     return np.concatenate(chosen) if chosen else np.zeros(0, np.int64)
 
 
+class TargetMaps(NamedTuple):
+    """The maps of one sample, (Hp, Wp) int64 each."""
+
+    quality: np.ndarray  # 1 on the target's patches
+    angle: np.ndarray  # angle class (background: the bin of 0 degrees)
+    width: np.ndarray  # width class (background: 0)
+    labelled: np.ndarray  # 1 where any drawn grasp's patch lies (the ``labelled`` loss region)
+
+
 def grasp_targets(
     rects: np.ndarray,
     scores: np.ndarray,
@@ -196,8 +206,8 @@ def grasp_targets(
     is_target: np.ndarray | None = None,
     object_ids: np.ndarray | None = None,
     rules: TargetRules = TargetRules(patch="sgcli", maps="target", selection="top"),
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Quality, angle and width class maps (Hp, Wp) int64.
+) -> TargetMaps:
+    """Quality, angle, width class maps and the labelled region (:class:`TargetMaps`).
 
     Args:
         rects: (N, 5) frame-pixel rectangles (the target's, or every object's with ``is_target``).
@@ -212,6 +222,7 @@ def grasp_targets(
     quality = np.zeros(shape, np.uint8)
     angle = np.full(shape, bins.angle_background, np.uint8)
     width = np.zeros(shape, np.uint8)
+    labelled = np.zeros(shape, np.uint8)
     rects = np.asarray(rects, np.float64).reshape(-1, 5)
     n = len(rects)
     is_target = np.ones(n, bool) if is_target is None else np.asarray(is_target, bool)
@@ -221,7 +232,7 @@ def grasp_targets(
     else:
         keep = np.arange(n)
     if not len(keep):
-        return quality.astype(np.int64), angle.astype(np.int64), width.astype(np.int64)
+        return TargetMaps(*(m.astype(np.int64) for m in (quality, angle, width, labelled)))
     order = keep[select_grasps(np.asarray(scores)[keep], object_ids[keep], rules.selection, max_grasps)]
     order = np.concatenate([order[~is_target[order]], order[is_target[order]]])  # the target last
     grid_rects = grid.to_grid(rects[order])
@@ -238,4 +249,5 @@ def grasp_targets(
             cv2.fillPoly(quality, [pts], 1)
         cv2.fillPoly(angle, [pts], int(a))
         cv2.fillPoly(width, [pts], int(w))
-    return quality.astype(np.int64), angle.astype(np.int64), width.astype(np.int64)
+        cv2.fillPoly(labelled, [pts], 1)
+    return TargetMaps(*(m.astype(np.int64) for m in (quality, angle, width, labelled)))

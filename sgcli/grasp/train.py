@@ -47,7 +47,7 @@ TrainProgress = Callable[[str, int, int, int, float], None]
 #: epoch_report(head, epoch, held-out figures, collapse reason or None), after every epoch
 EpochReport = Callable[[str, int, dict, "str | None"], None]
 #: where the angle and width losses count; see :func:`train_heads`
-LOSS_REGIONS = ("graspable", "all")
+LOSS_REGIONS = ("labelled", "graspable", "all")
 #: which epoch's weights a head keeps: the last, or the best on the held-out frames
 KEEP = ("last", "best")
 #: the training augmentations; see the module docstring
@@ -140,11 +140,11 @@ class HeadsData(torch.utils.data.Dataset):
             depth, heat, rects, extra = augment(depth, heat, rects, extra, rng, self.augment)
         grid = WorkGrid.for_frame(*depth.shape, self.long_side)
         inputs = head_inputs(depth, heat, grid)
-        quality, angle, width = grasp_targets(
+        maps = grasp_targets(
             rects, extra[:, 0], extra[:, 1], grid, self.bins,
             is_target=extra[:, 3] > 0, object_ids=extra[:, 2].astype(np.int64), rules=self.rules,
         )  # fmt: skip
-        return torch.from_numpy(inputs), torch.from_numpy(quality), torch.from_numpy(angle), torch.from_numpy(width)
+        return (torch.from_numpy(inputs), *(torch.from_numpy(m) for m in maps))
 
 
 def cv2_resize_like(heat: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -218,7 +218,7 @@ def train_heads(
     *,
     bins: Bins,
     dataset_name: str,
-    loss_region: str = "all",
+    loss_region: str = "labelled",
     validation_fraction: float = 0.1,
     keep: str = "last",
     epoch_report: EpochReport | None = None,
@@ -231,8 +231,10 @@ def train_heads(
 
     ``dataset`` gives the frames (``load(key)``), ``bins`` the angle and width classes (the
     dataset's width range), ``dataset_name`` is recorded in the checkpoint. ``loss_region``:
-    where the angle and width losses count (``graspable``: the target's graspable pixels, the
-    only ones the decoder reads; ``all``: every pixel with FSG-Net's class weights). A seeded
+    where the angle and width losses count (``labelled``, the default: every pixel under a drawn
+    grasp's patch, every object's with ``maps="all"``; ``graspable``: the target's patches only,
+    the pixels the decoder reads; ``all``: every pixel with FSG-Net's class weights, the
+    background included, which collapses the angle head on the demo; docs/grasp.md). A seeded
     ``validation_fraction`` of the frames is held out; after every epoch the head's figures on
     them are recorded (``sgcli.grasp.validation``) with the best epoch; ``keep`` says whose
     weights the head keeps (``last``, the default: a held-out set of a few frames picks a noisy
@@ -273,7 +275,7 @@ def train_heads(
     if keep not in KEEP:
         raise ConfigError(f"unknown --keep {keep!r}; choose {' or '.join(KEEP)}")
     if loss_region not in LOSS_REGIONS:
-        raise ConfigError(f"unknown loss region {loss_region!r}; choose {' or '.join(LOSS_REGIONS)}")
+        raise ConfigError(f"unknown loss region {loss_region!r}; choose {', '.join(LOSS_REGIONS)}")
     if checkpoint.epochs and checkpoint.loss_region != loss_region:
         raise SgcliError(f"{out}: trained with the {checkpoint.loss_region!r} loss region; pass another --out")
     checkpoint.loss_region = loss_region
@@ -305,7 +307,7 @@ def train_heads(
         if head in checkpoint.optimizer:
             optim.load_state_dict(checkpoint.optimizer[head])
         w = weights[head]
-        masked = head != "quality" and loss_region == "graspable"
+        masked = head != "quality" and loss_region != "all"
         nets[head], optims[head] = net, optim
         losses_fn[head] = nn.CrossEntropyLoss(
             weight=None if w is None else w.to(torch_device), reduction="none" if masked else "mean"
@@ -326,13 +328,14 @@ def train_heads(
             nets[head].train()
         for step, batch in enumerate(loader):
             inputs = batch[0].to(torch_device)
-            graspable = (batch[1] > 0).to(torch_device)
+            # the masked loss regions: the target's patches (graspable) or every drawn one's (labelled)
+            region = (batch[4 if loss_region == "labelled" else 1] > 0).to(torch_device)
             count += len(inputs)
             for head in active:
                 optims[head].zero_grad()
                 loss = losses_fn[head](nets[head](inputs), batch[target_index[head]].to(torch_device))
-                if loss.dim():  # the graspable loss region: only where the decoder reads them
-                    loss = (loss * graspable).sum() / graspable.sum().clamp(min=1)
+                if loss.dim():  # a masked loss region: the mean over its pixels
+                    loss = (loss * region).sum() / region.sum().clamp(min=1)
                 loss.backward()
                 optims[head].step()
                 totals[head] += float(loss.detach()) * len(inputs)

@@ -43,7 +43,7 @@ class TrainHeadsRequest:
     batch_size: int | None = None
     lr: float | None = None
     device: str = "cpu"
-    loss_region: str = "all"  # where the angle and width losses count (sgcli.grasp.train)
+    loss_region: str = "labelled"  # where the angle and width losses count (sgcli.grasp.train)
     validation_fraction: float = 0.1  # of the split's frames, held out for the per-epoch figures
     keep: str = "last"  # whose weights each head keeps: the last epoch's or the best held-out one's
     # FSG-Net's choices by default (docs/grasp.md): width classes, patch, maps, selection,

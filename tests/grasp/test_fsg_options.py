@@ -34,7 +34,7 @@ def test_fsg_patch_is_half_the_sgcli_one():
     rect = np.array([[160.0, 120.0, 0.3, 60.0, 40.0]])
     areas = {}
     for patch in ("fsg", "sgcli"):
-        q, _, _ = grasp_targets(rect, np.full(1, 0.5), rect[:, 3], grid, bins, rules=TargetRules(patch=patch))
+        q, _, _, _ = grasp_targets(rect, np.full(1, 0.5), rect[:, 3], grid, bins, rules=TargetRules(patch=patch))
         areas[patch] = int(q.sum())
     assert areas["fsg"] == pytest.approx(areas["sgcli"] / 2, rel=0.2), areas
 
@@ -46,9 +46,12 @@ def test_maps_from_every_object_leave_quality_to_the_target():
     is_target = np.array([True, False])
     ids = np.array([1, 2])
     for maps, other_drawn in (("all", True), ("target", False)):
-        q, a, w = grasp_targets(rects, np.full(2, 0.5), rects[:, 3], grid, bins, is_target=is_target,
-                                object_ids=ids, rules=TargetRules(maps=maps))  # fmt: skip
+        q, a, w, labelled = grasp_targets(rects, np.full(2, 0.5), rects[:, 3], grid, bins, is_target=is_target,
+                                          object_ids=ids, rules=TargetRules(maps=maps))  # fmt: skip
         assert q[40, 40] == 1 and q[80, 120] == 0
+        # the labelled region (``--loss-region labelled``): every drawn patch, the target's included
+        assert labelled[40, 40] == 1 and labelled[80, 120] == other_drawn and labelled[5, 5] == 0
+        assert (labelled >= q).all()
         assert (a[80, 120] == bins.angle_class(np.array(1.0))) == other_drawn
         assert (w[80, 120] > 0) == other_drawn
 

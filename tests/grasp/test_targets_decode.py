@@ -32,7 +32,7 @@ def test_target_decodes_to_its_rectangle(unit, theta):
     widths = grasp_widths(rect, depth, fx, bins)
     if unit == "mm":
         assert widths[0] == pytest.approx(60 * 0.6 / 600 * 1000)  # 60 mm
-    quality, angle, width = grasp_targets(rect, np.ones(1), widths, grid, bins)
+    quality, angle, width, _ = grasp_targets(rect, np.ones(1), widths, grid, bins)
     assert quality.sum() > 0 and set(np.unique(width)) <= {0, int(bins.width_class(widths)[0])}
     decoded = decode_grasp(
         one_hot_logits(quality, 2), one_hot_logits(angle, bins.n_angle), one_hot_logits(width, bins.n_width_classes),
@@ -50,7 +50,7 @@ def test_largest_region_wins_and_ties_are_seeded():
     grid = WorkGrid.for_frame(h, w, 160)
     bins = Bins(width_max=90.0, width_unit="px")
     rects = np.array([[40.0, 40.0, 0.0, 30.0, 15.0], [120.0, 80.0, 0.0, 30.0, 15.0]])
-    quality, angle, width = grasp_targets(rects, np.ones(2), rects[:, 3], grid, bins)
+    quality, angle, width, _ = grasp_targets(rects, np.ones(2), rects[:, 3], grid, bins)
     q_logits = one_hot_logits(quality, 2)
     picks = {
         tuple(np.round(decode_grasp(q_logits, one_hot_logits(angle, 18), one_hot_logits(width, 16), grid, bins,
@@ -60,7 +60,7 @@ def test_largest_region_wins_and_ties_are_seeded():
     assert len(picks) == 2  # equal regions: either, by the seed
     bigger = rects.copy()
     bigger[1, 3] = 60.0
-    quality, angle, width = grasp_targets(bigger, np.ones(2), bigger[:, 3], grid, bins)
+    quality, angle, width, _ = grasp_targets(bigger, np.ones(2), bigger[:, 3], grid, bins)
     rect = decode_grasp(one_hot_logits(quality, 2), one_hot_logits(angle, 18), one_hot_logits(width, 16), grid, bins,
                         None, None, np.random.default_rng(0)).rect  # fmt: skip
     assert abs(rect[0] - 120) < 3
@@ -72,8 +72,8 @@ def test_best_grasps_kept_and_drawn_last():
     bins = Bins(width_max=90.0, width_unit="px")
     # Two overlapping grasps of different angles; the better one must own the overlap.
     rects = np.array([[80.0, 60.0, 0.0, 60.0, 30.0], [80.0, 60.0, 1.2, 60.0, 30.0]])
-    _, angle, _ = grasp_targets(rects, np.array([0.2, 0.9]), rects[:, 3], grid, bins)
+    _, angle, _, _ = grasp_targets(rects, np.array([0.2, 0.9]), rects[:, 3], grid, bins)
     assert angle[60, 80] == bins.angle_class(np.array(1.2))
-    _, angle, _ = grasp_targets(rects, np.array([0.9, 0.2]), rects[:, 3], grid, bins, max_grasps=1)
+    _, angle, _, _ = grasp_targets(rects, np.array([0.9, 0.2]), rects[:, 3], grid, bins, max_grasps=1)
     assert angle[60, 80] == bins.angle_class(np.array(0.0))
     assert (angle == bins.angle_class(np.array(1.2))).sum() == 0  # the worse one was not drawn

@@ -16,7 +16,8 @@ from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import peak_baseline
 from sgcli.grasp.predict import GraspPredictor
-from sgcli.grasp.train import train_heads
+from sgcli.grasp.targets import TargetRules
+from sgcli.grasp.train import LOSS_REGIONS, HeadsData, train_heads
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
@@ -50,10 +51,13 @@ def trained(synth_root, tmp_path_factory):
 
 def test_every_loss_falls(trained):
     checkpoint = trained[4]
-    for head in ("quality", "angle", "width"):
+    # the angle and width losses count only the labelled pixels (the default loss region): no
+    # easy background to fit, so they fall less in 10 epochs than the quality loss (measured
+    # 2.77 -> 2.38 for the angle; an untrained head stays at ln 18 = 2.89)
+    for head, fraction in (("quality", 0.7), ("angle", 0.9), ("width", 0.9)):
         losses = checkpoint.losses[head]
         assert len(losses) == 10
-        assert losses[-1] < 0.7 * losses[0], (head, losses)
+        assert losses[-1] < fraction * losses[0], (head, losses)
 
 
 def test_heads_beat_the_peak_baseline(trained):
@@ -147,19 +151,28 @@ def test_held_out_figures_and_best_epoch(trained):
         assert 1 <= best <= 10
         key = "peak_on_target" if head == "quality" else "accuracy"
         assert history[best - 1][key] == max(h[key] for h in history)  # the kept epoch is the best one
-    assert checkpoint.loss_region == "all"
+    assert checkpoint.loss_region == "labelled"
     # keep="last" (the default): the head's weights are the last epoch's
     assert all(torch.equal(checkpoint.state["angle"][k], v) for k, v in checkpoint.last_state["angle"].items())
 
 
-def test_the_graspable_loss_region_counts_graspable_pixels_only(trained, tmp_path):
-    # One epoch of the angle head either way: the losses differ, the mode is recorded, and a
-    # checkpoint is not resumed with the other mode.
+def test_the_loss_regions_count_their_pixels(trained, tmp_path):
+    # The masks: ``graspable`` is the target's patches, ``labelled`` every drawn patch (the
+    # target's and the other objects'); one epoch of the angle head in each region gives its own
+    # loss, the region is recorded, and a checkpoint is not resumed with another region.
     dataset, cache, paths, out, checkpoint, _, samples = trained
     with CandidateStore(paths.candidates) as candidates:
-        a = train_heads(dataset, samples[:16], candidates, tmp_path / "a.pt", "cpu", 1, heads=("angle",), seed=0, loss_region="all", **GRASPNET)
-        b = train_heads(dataset, samples[:16], candidates, tmp_path / "b.pt", "cpu", 1, heads=("angle",), seed=0, loss_region="graspable", **GRASPNET)
+        data = HeadsData(dataset, samples[:4], candidates, checkpoint.bins, 160, "none", 0, TargetRules())
+        for i in range(len(data)):
+            _, quality, _, _, labelled = data[i]
+            assert bool(((labelled > 0) | (quality == 0)).all())  # graspable is inside labelled
+            assert int((labelled > 0).sum()) > int((quality > 0).sum())  # other objects' patches too
+        runs = {
+            region: train_heads(dataset, samples[:16], candidates, tmp_path / f"{region}.pt", "cpu", 1,
+                                heads=("angle",), seed=0, loss_region=region, **GRASPNET)
+            for region in LOSS_REGIONS
+        }  # fmt: skip
         with pytest.raises(SgcliError, match="loss region"):
-            train_heads(dataset, samples[:16], candidates, tmp_path / "b.pt", "cpu", 2, heads=("angle",), seed=0, loss_region="all", **GRASPNET)
-    assert a.loss_region == "all" and b.loss_region == "graspable"
-    assert a.losses["angle"][0] != b.losses["angle"][0]
+            train_heads(dataset, samples[:16], candidates, tmp_path / "graspable.pt", "cpu", 2, heads=("angle",), seed=0, loss_region="all", **GRASPNET)
+    assert {r: c.loss_region for r, c in runs.items()} == {r: r for r in LOSS_REGIONS}
+    assert len({c.losses["angle"][0] for c in runs.values()}) == len(LOSS_REGIONS)
