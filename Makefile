@@ -17,10 +17,10 @@ DEMO_FRAMES ?= 6
 DEMO_CLASSES ?= 16
 DEMO_SIZE ?= 320x240
 DEMO_TRAIN_EPISODES ?= 200
-DEMO_EPOCHS ?= 8
-# the angle and width losses on the graspable pixels: FSG-Net's every-pixel loss collapses the
-# angle head to the background bin on this data (docs/grasp.md)
-DEMO_HEADS_OPTIONS ?= --loss-region graspable
+# 16 epochs: the angle head leaves chance after about 150 steps (23 a epoch here; docs/grasp.md)
+DEMO_EPOCHS ?= 16
+# extra train-heads options (the defaults: FSG-Net's targets, the loss on the labelled pixels)
+DEMO_HEADS_OPTIONS ?=
 DEMO_HEADS := $(DEMO_DIR)/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt
 
 # The real datasets and checkpoints (never downloaded by sgcli).
