@@ -69,6 +69,14 @@ def read_depth(path: Path, factor: float = 1000.0) -> np.ndarray:
             ) from None
         if depth.ndim != 2:
             raise DataError(f"{path}: depth of shape {depth.shape}, expected HxW metres")
-        depth[~(depth > 0)] = np.nan
-        return depth
-    return read_depth_mm(path, factor)
+        depth[~(np.isfinite(depth) & (depth > 0))] = np.nan  # holes: zero, negative, NaN or inf
+    else:
+        depth = read_depth_mm(path, factor)
+    if not np.isfinite(depth).any():
+        # a frame without one valid depth gives no grasp position: refuse it rather than return
+        # a grasp whose 3-D point is unknown
+        raise DataError(
+            f"{path}: no valid depth (every value is zero, negative or not finite); "
+            "pass the registered depth (uint16 png in mm, or .npy in metres)"
+        )
+    return depth

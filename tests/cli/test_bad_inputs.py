@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import h5py
 import numpy as np
 import pytest
@@ -141,6 +142,18 @@ def write(rel: str, content: bytes | str):
         path = ws / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(content.encode() if isinstance(content, str) else content)
+
+    return damage
+
+
+def depth_file(rel: str, value: float):
+    """A depth image at ``rel`` every pixel of which is ``value`` (.npy metres, else uint16 png mm)."""
+
+    def damage(ws: Path) -> None:
+        if rel.endswith(".npy"):
+            np.save(ws / rel, np.full((72, 96), value, np.float32))
+        else:
+            cv2.imwrite(str(ws / rel), np.full((72, 96), value, np.uint16))
 
     return damage
 
@@ -404,6 +417,9 @@ def cases() -> list[Case]:
              write("ds/scenes/scene_0000/object_id_list.txt", "1\nmug\n"), restore("ds"), "object_id_list.txt"),  # fmt: skip
         Case("score-split-file-with-frames", "dataset", [*SCORE, "--split-file", "WS/splits.json"], SCORE, split_with_frames, needle="frames"),
         Case("grasp-depth-npy-corrupt", "dataset", swap(GRASP, "--depth", "WS/d.npy"), GRASP, write("d.npy", b"\x93NUMPY garbage"), needle="d.npy"),
+        *(Case(f"grasp-depth-{name}", "dataset", swap(GRASP, "--depth", f"WS/{rel}"), GRASP, depth_file(rel, value), needle=rel)
+          for name, rel, value in (("npy-all-nan", "d.npy", float("nan")), ("npy-all-inf", "d.npy", float("inf")),
+                                   ("npy-all-negative", "d.npy", -0.5), ("png-all-zero", "z.png", 0))),  # fmt: skip
         Case("grasp-intrinsics-json-garbage", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP, write("K.json", "[[1, 2], [3]]"), needle="K.json"),
         Case("grasp-intrinsics-zero-focal", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP,
              write("K.json", '{"fx": 0, "fy": 0, "cx": 48, "cy": 36}'), needle="K.json"),  # fmt: skip
