@@ -69,12 +69,15 @@ class BoxScenes:
         return self.frames[key]
 
 
-EPOCHS = 20
-#: the demo's recipe (FSG-Net's targets and augmentation, the loss on the graspable pixels)
-RECIPE = {"augmentation": "fsg", "loss_region": "graspable"}
+#: 30 epochs of 192 frames (480 steps): the angle head leaves its plateau after 150-250 steps
+#: (docs/grasp.md); 20 epochs of 96 frames left it turning wrongly on 2 of the 4 boxes
+EPOCHS = 30
+#: the demo's recipe (FSG-Net's targets and augmentation, the loss on the labelled pixels: with
+#: one object a frame, the same pixels as the graspable ones)
+RECIPE = {"augmentation": "fsg", "loss_region": "labelled"}
 
 
-def train_boxes(out, epochs: int = EPOCHS, n_frames: int = 96, **options) -> HeadsCheckpoint:
+def train_boxes(out, epochs: int = EPOCHS, n_frames: int = 192, **options) -> HeadsCheckpoint:
     scenes = BoxScenes(n_frames, seed=0)
     samples = [Sample(k, 1, -1) for k in scenes.frames]
     with mock.patch.dict(PRESETS, {"tiny": TINY}):
@@ -129,11 +132,6 @@ def test_the_angle_loss_falls_and_the_held_out_angles_improve(box_heads):
     assert near[-1] > 0.5 and near[-1] > near[0] + 0.2, near
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11, not solved: in the seconds a test affords the angle head does not yet turn "
-    "with the box on every orientation (docs/grasp.md); strict, so a fix shows here",
-)
 def test_the_angle_head_turns_with_the_object(box_heads):
     wrong = []
     for theta_deg in (10.0, 35.0, -50.0, 70.0):
