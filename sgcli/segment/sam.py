@@ -76,7 +76,7 @@ from torchvision.ops.boxes import batched_nms
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError
 from sgcli.segment.base import Segmentator
-from sgcli.segment.sam_decoder import DecodedPrompts, decode_prompts
+from sgcli.segment.sam_decoder import CPU_CHUNK_BYTES, DecodedPrompts, decode_prompts
 from sgcli.store.digest import checkpoint_digest, state_sha256
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.frame import Frame
@@ -291,6 +291,7 @@ class SamSegmentator(Segmentator):
             dense[:1],
             multimask_output=True,
             iou_thresh=thresh if thresh > 0.0 else None,
+            chunk_bytes=CPU_CHUNK_BYTES,
         )
 
     def _prompt_embeddings(

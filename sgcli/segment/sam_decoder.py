@@ -24,10 +24,29 @@ where the work goes:
    for the prompts with an output whose predicted IoU is above it; the
    automatic generator drops every other mask unseen.
 
+3. **Small groups on a CPU.** The per-prompt tensors are large (4096 x 256
+   float32, 4 MiB, per prompt in the transformer; 32 x 256 x 256, 8 MiB, in
+   the upscaling), and a batch of 64 makes each intermediate a fresh
+   256-512 MiB block: glibc maps blocks above its mmap threshold (at most
+   32 MiB) from the kernel on every allocation, and the page faults of
+   filling them cost as much CPU time as the arithmetic (2.1 million minor
+   faults, half of the decoder's CPU seconds as system time, for 64
+   prompts). With ``chunk_bytes`` the image-side operations (those with a
+   row per image token: projections of the image tokens, the attention
+   cores, the norms, the upscaling) run on groups of prompts whose tensors
+   stay near it (16 MiB: 4 prompts in the transformer, 2 in the upscaling),
+   blocks the allocator reuses from its heap. The token-side operations
+   (a few rows per prompt: the prompt tokens' projections, self-attention,
+   MLPs, the IoU and hypernetwork heads) still run on all B prompts at once,
+   as the official ones: small products are where a BLAS picks other
+   kernels for other row counts (groups of 2-3 prompts there gave other
+   bits in the last place). Groups have at least 2 prompts (a batch of one
+   takes another layout in the upscaling).
+
 Bit-identity rests on each row of a matrix product not depending on how many
 other rows the product has (true of the BLAS and oneDNN kernels torch uses on
 CPU here; ``tests/segment/test_sam_decoder.py`` checks it against the
-official decoder at several batch sizes and thread counts).
+official decoder at several batch sizes, group sizes and thread counts).
 """
 
 from __future__ import annotations
@@ -41,6 +60,9 @@ from segment_anything.modeling.transformer import Attention, TwoWayTransformer
 
 #: copies of the image the shared projections run on (see the module docstring)
 _SHARED_COPIES = 2
+
+#: the size of the per-prompt work's groups on a CPU (see the module docstring, 3.)
+CPU_CHUNK_BYTES = 16 * 2**20
 
 
 @dataclass(frozen=True)
@@ -61,6 +83,7 @@ def decode_prompts(
     dense_prompt_embedding: torch.Tensor,
     multimask_output: bool = True,
     iou_thresh: float | None = None,
+    chunk_bytes: int | None = None,
 ) -> DecodedPrompts:
     """``MaskDecoder.forward`` for B prompts on one image, bit-identical (module docstring).
 
@@ -76,23 +99,28 @@ def decode_prompts(
       multimask_output: as in ``MaskDecoder.forward``.
       iou_thresh: compute masks only for prompts with an output whose
         predicted IoU is above this; None computes them for every prompt.
+      chunk_bytes: run the image-side work on groups of prompts whose
+        largest tensor is about this size (module docstring, 3.); None (the
+        default), and any device but a CPU, run all B prompts at once.
+        :data:`CPU_CHUNK_BYTES` is the measured CPU choice.
     """
     if image_embeddings.shape[0] != 1 or dense_prompt_embedding.shape[0] != 1:
         raise ValueError("decode_prompts takes one image and one dense embedding shared by all prompts")
     if not isinstance(decoder.transformer, TwoWayTransformer):
         raise TypeError(f"decode_prompts needs SAM's TwoWayTransformer, not {type(decoder.transformer).__name__}")
+    if image_embeddings.device.type != "cpu":
+        chunk_bytes = None
     batch = sparse_prompt_embeddings.size(0)
+    _, c, h, w = image_embeddings.shape
     # MaskDecoder.predict_masks, up to the transformer
     output_tokens = torch.cat([decoder.iou_token.weight, decoder.mask_tokens.weight], dim=0)
     output_tokens = output_tokens.unsqueeze(0).expand(batch, -1, -1)
     tokens = torch.cat((output_tokens, sparse_prompt_embeddings), dim=1)
-    copies = min(batch, _SHARED_COPIES)
-    # the image tokens of `copies` prompts, as the official code builds them for all B
-    src_shared = torch.repeat_interleave(image_embeddings, copies, dim=0)
-    src_shared = src_shared + dense_prompt_embedding.expand(copies, -1, -1, -1)
-    _, c, h, w = src_shared.shape
+    shared = _SharedImage(decoder.transformer, image_embeddings, dense_prompt_embedding, image_pe, batch)
+    # the transformer's image-side tensors are (h*w, C) float32 per prompt
+    groups = _groups(batch, chunk_bytes, 4 * h * w * c)
 
-    hs, src = _transformer(decoder.transformer, src_shared, image_pe, tokens)
+    hs, src = _transformer(decoder.transformer, shared, tokens, groups)
     iou_token_out = hs[:, 0, :]
     mask_tokens_out = hs[:, 1 : (1 + decoder.num_mask_tokens), :]
     iou_pred = decoder.iou_prediction_head(iou_token_out)
@@ -104,80 +132,145 @@ def decode_prompts(
     else:
         rows = torch.nonzero((iou_pred > iou_thresh).any(dim=1)).flatten()
     if len(rows) == 0:
-        low = 4 * h  # two 2x transposed convolutions
-        empty = src.new_zeros((0, iou_pred.shape[1], low, 4 * w))
+        empty = src[0].new_zeros((0, iou_pred.shape[1], 4 * h, 4 * w))  # two 2x transposed convolutions
         return DecodedPrompts(iou_pred, rows, empty)
     # one prompt of a larger batch is upscaled twice: torch lays a batch of one out
     # channel-major (a batch of several channel-minor), and the two give other bits
     upscaled_rows = rows.repeat(2) if len(rows) == 1 < batch else rows
-    if len(rows) < batch:
-        src = src[upscaled_rows]
-    # MaskDecoder.predict_masks, from the transformer on, for the kept prompts
-    src = src.transpose(1, 2).view(len(upscaled_rows), c, h, w)
-    upscaled_embedding = decoder.output_upscaling(src)
     hyper_in_list = [
         decoder.output_hypernetworks_mlps[i](mask_tokens_out[:, i, :])
         for i in range(decoder.num_mask_tokens)
     ]  # for all B prompts, as the official code: (B, C) products, cheap
     hyper_in = torch.stack(hyper_in_list, dim=1)
-    if len(rows) < batch:
+    every = len(rows) == batch  # then rows is 0..B-1
+    if not every:
         hyper_in = hyper_in[upscaled_rows]
+    masks = []
+    # the upscaling's largest tensor is (C/8, 4h, 4w) float32 per prompt
+    for part in _groups(len(upscaled_rows), chunk_bytes, 4 * (c // 8) * 16 * h * w):
+        part_src = _rows_of(src, groups, upscaled_rows[part].tolist())
+        masks.append(_masks(decoder, part_src, hyper_in[part], h, w)[:, mask_slice])
+    low_res = masks[0] if len(masks) == 1 else torch.cat(masks)
+    return DecodedPrompts(iou_pred, rows, low_res[: len(rows)])
+
+
+def _groups(count: int, chunk_bytes: int | None, bytes_per_item: int) -> list[slice]:
+    """``count`` items in contiguous groups of about ``chunk_bytes`` each and of at least
+    2 items (see the module docstring, 3.); one group without a budget."""
+    size = count if chunk_bytes is None else max(2, chunk_bytes // bytes_per_item)
+    parts = max(1, count // size)
+    bounds = [count * i // parts for i in range(parts + 1)]
+    return [slice(bounds[i], bounds[i + 1]) for i in range(parts)]
+
+
+def _rows_of(src: list[torch.Tensor], groups: list[slice], rows: list[int]) -> torch.Tensor:
+    """The image tokens (K, HW, C) of the prompts ``rows`` from the groups' tensors: a
+    view where they are consecutive prompts of one group, a copy otherwise."""
+    for group, group_src in zip(groups, src):
+        if group.start <= rows[0] < group.stop:
+            first = rows[0] - group.start
+            if rows == list(range(rows[0], rows[0] + len(rows))) and first + len(rows) <= len(group_src):
+                return group_src[first : first + len(rows)]
+            break
+    starts = [group.start for group in groups]
+    by_row = [(j, row - starts[j]) for row in rows for j in [_group_of(starts, row)]]
+    return torch.stack([src[j][i] for j, i in by_row])
+
+
+def _group_of(starts: list[int], row: int) -> int:
+    """The index of the group (by its first row, ascending) that holds ``row``."""
+    return max(j for j, start in enumerate(starts) if start <= row)
+
+
+def _masks(decoder: MaskDecoder, src: torch.Tensor, hyper_in: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """``MaskDecoder.predict_masks`` from the transformer on, for the prompts of ``src``."""
+    b, _, c = src.shape
+    src = src.transpose(1, 2).view(b, c, h, w)
+    upscaled_embedding = decoder.output_upscaling(src)
     b, c, h, w = upscaled_embedding.shape
-    masks = (hyper_in @ upscaled_embedding.view(b, c, h * w)).view(b, -1, h, w)
-    return DecodedPrompts(iou_pred, rows, masks[: len(rows), mask_slice, :, :])
+    return (hyper_in @ upscaled_embedding.view(b, c, h * w)).view(b, -1, h, w)
+
+
+class _SharedImage:
+    """The first block's image-side inputs and projections, the same for all prompts.
+
+    The image tokens (image embedding + dense embedding) are built for
+    ``copies`` (1 or 2) prompts, as the official code builds them for all B,
+    and the first block's image-side projections (token-to-image keys and
+    values, image-to-token queries) run on those copies: the official
+    tensors' layout, so the same kernels run (one copy would be a view and
+    take another path). :meth:`expand` gives them to a group of prompts.
+    """
+
+    def __init__(self, transformer: TwoWayTransformer, image_embeddings, dense_prompt_embedding, image_pe, batch):
+        copies = min(batch, _SHARED_COPIES)
+        src = torch.repeat_interleave(image_embeddings, copies, dim=0)
+        src = src + dense_prompt_embedding.expand(copies, -1, -1, -1)
+        keys = src.flatten(2).permute(0, 2, 1)
+        pe_tokens = image_pe.flatten(2).permute(0, 2, 1)  # (1, HW, C), channel-major as the official
+        k = keys + pe_tokens.expand(copies, -1, -1)
+        first = transformer.layers[0]
+        self.token_to_image_k = first.cross_attn_token_to_image.k_proj(k)
+        self.token_to_image_v = first.cross_attn_token_to_image.v_proj(keys)
+        self.image_to_token_q = first.cross_attn_image_to_token.q_proj(k)
+        # the per-prompt sums read these token-major copies: contiguous reads, the
+        # same sums (the official code reads channel-major views)
+        self.keys = keys[:1].contiguous()
+        self.pe_tokens = pe_tokens.contiguous()
+
+    @staticmethod
+    def expand(projection: torch.Tensor, batch: int) -> torch.Tensor:
+        """A shared projection for ``batch`` prompts (materialised, as the official
+        per-prompt projection is, where that is its number of copies)."""
+        if projection.shape[0] == batch:
+            return projection
+        return projection[:1].expand(batch, -1, -1)
 
 
 def _transformer(
-    transformer: TwoWayTransformer,
-    image_embedding: torch.Tensor,
-    image_pe: torch.Tensor,
-    point_embedding: torch.Tensor,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``TwoWayTransformer.forward`` with the first block's image side computed once.
-
-    ``image_embedding`` holds the image tokens of 1 or 2 identical copies,
-    ``image_pe`` (1, C, h, w) is the same for all B prompts of
-    ``point_embedding``. Elementwise sums give the same values in any memory
-    layout; the positional encoding is added from a token-major copy, which
-    makes the per-prompt sums contiguous reads (the official code adds it
-    from a channel-major view: a strided read of B x 4096 x 256 values).
-    """
-    batch = point_embedding.shape[0]
-    keys_shared = image_embedding.flatten(2).permute(0, 2, 1)
-    pe_tokens = image_pe.flatten(2).permute(0, 2, 1)  # (1, HW, C), channel-major as the official
-    # the official layout for the shared projections: the same kernels run on them
-    pe_shared = pe_tokens.expand(keys_shared.shape[0], -1, -1)
-    pe_batch = pe_tokens.contiguous().expand(batch, -1, -1)
+    transformer: TwoWayTransformer, shared: _SharedImage, point_embedding: torch.Tensor, groups: list[slice]
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """``TwoWayTransformer.forward``: the tokens (B, N, C) of all prompts, and the image
+    tokens as one (g, HW, C) tensor per group of prompts."""
     queries = point_embedding
     first, *rest = transformer.layers
-    queries, keys = _first_block(first, queries, keys_shared, point_embedding, pe_shared, batch)
+    queries, keys = _first_block(first, queries, shared, point_embedding, groups)
     for layer in rest:
-        queries, keys = _block(layer, queries, keys, point_embedding, pe_batch)
+        queries, keys = _block(layer, queries, keys, point_embedding, shared.pe_tokens, groups)
     q = queries + point_embedding
-    k = keys + pe_batch
-    attn_out = transformer.final_attn_token_to_image(q=q, k=k, v=keys)
+    attention = transformer.final_attn_token_to_image
+    attn_out = _token_to_image(
+        attention,
+        attention.q_proj(q),
+        [attention.k_proj(group_keys + shared.pe_tokens) for group_keys in keys],
+        [attention.v_proj(group_keys) for group_keys in keys],
+        groups,
+    )
     queries = queries + attn_out
     queries = transformer.norm_final_attn(queries)
     return queries, keys
 
 
-def _block(layer, queries, keys, query_pe, key_pe):
-    """``TwoWayAttentionBlock.forward``, with ``keys + key_pe`` added once.
-
-    The official block adds it twice, before each cross attention; ``keys``
-    does not change in between, so the two sums are the same bits.
-    """
+def _block(layer, queries, keys, query_pe, key_pe, groups):
+    """``TwoWayAttentionBlock.forward``, the image side by groups (``keys``: one tensor
+    each), with ``keys + key_pe`` added once (the official block adds it before each
+    cross attention; ``keys`` does not change in between, so the sums are the same bits)."""
     queries = _self_attention(layer, queries, query_pe)
 
     q = queries + query_pe
-    k = keys + key_pe
-    attn_out = layer.cross_attn_token_to_image(q=q, k=k, v=keys)
+    to_image, to_token = layer.cross_attn_token_to_image, layer.cross_attn_image_to_token
+    q_proj = to_image.q_proj(q)
+    image_queries, parts = [], []
+    for group, group_keys in zip(groups, keys):
+        k = group_keys + key_pe
+        parts.append(_attention_core(to_image, q_proj[group], to_image.k_proj(k), to_image.v_proj(group_keys)))
+        image_queries.append(to_token.q_proj(k))  # for the image-to-token attention below
+    attn_out = to_image.out_proj(torch.cat(parts) if len(parts) > 1 else parts[0])
     queries = _token_mlp(layer, queries, attn_out)
 
     q = queries + query_pe
-    attn_out = layer.cross_attn_image_to_token(q=k, k=q, v=queries)
-    keys = keys + attn_out
-    keys = layer.norm4(keys)
+    attn_outs = _image_to_token(to_token, image_queries, to_token.k_proj(q), to_token.v_proj(queries), groups)
+    keys = [layer.norm4(group_keys + out) for group_keys, out in zip(keys, attn_outs)]
     return queries, keys
 
 
@@ -198,51 +291,51 @@ def _token_mlp(layer, queries, attn_out):
     return layer.norm3(queries + layer.mlp(queries))
 
 
-def _first_block(layer, queries, keys_shared, query_pe, key_pe, batch):
-    """``TwoWayAttentionBlock.forward`` for a block whose keys are the same for all prompts.
-
-    ``keys_shared`` and ``key_pe`` are (copies, HW, C), both the same for
-    all prompts.
-    """
+def _first_block(layer, queries, shared: _SharedImage, query_pe, groups):
+    """``TwoWayAttentionBlock.forward`` for the first block, whose image side is the same
+    for all prompts: its projections come from ``shared``."""
     queries = _self_attention(layer, queries, query_pe)
 
     q = queries + query_pe
-    k_shared = keys_shared + key_pe
-    attn_out = _attend(
-        layer.cross_attn_token_to_image,
-        q=layer.cross_attn_token_to_image.q_proj(q),
-        k=_shared_projection(layer.cross_attn_token_to_image.k_proj, k_shared, batch),
-        v=_shared_projection(layer.cross_attn_token_to_image.v_proj, keys_shared, batch),
+    to_image, to_token = layer.cross_attn_token_to_image, layer.cross_attn_image_to_token
+    sizes = [group.stop - group.start for group in groups]
+    attn_out = _token_to_image(
+        to_image,
+        to_image.q_proj(q),
+        [shared.expand(shared.token_to_image_k, size) for size in sizes],
+        [shared.expand(shared.token_to_image_v, size) for size in sizes],
+        groups,
     )
     queries = _token_mlp(layer, queries, attn_out)
 
     q = queries + query_pe
-    attn_out = _attend(
-        layer.cross_attn_image_to_token,
-        q=_shared_projection(layer.cross_attn_image_to_token.q_proj, k_shared, batch),
-        k=layer.cross_attn_image_to_token.k_proj(q),
-        v=layer.cross_attn_image_to_token.v_proj(queries),
-    )
-    # broadcast over the B prompts, from a token-major copy: contiguous reads, same sums
-    keys = keys_shared[:1].contiguous() + attn_out
-    keys = layer.norm4(keys)
+    image_queries = [shared.expand(shared.image_to_token_q, size) for size in sizes]
+    attn_outs = _image_to_token(to_token, image_queries, to_token.k_proj(q), to_token.v_proj(queries), groups)
+    # broadcast over the group's prompts
+    keys = [layer.norm4(shared.keys + out) for out in attn_outs]
     return queries, keys
 
 
-def _shared_projection(linear: torch.nn.Linear, x: torch.Tensor, batch: int) -> torch.Tensor:
-    """``linear(x)`` of identical copies ``x`` (copies, N, C), as B copies (B, N, C_out).
-
-    Materialised (contiguous), as the official per-prompt projection is, so
-    what follows sees the same tensors.
-    """
-    out = linear(x)
-    if out.shape[0] == batch:
-        return out
-    return out[:1].expand(batch, -1, -1)
+def _token_to_image(attention: Attention, q_proj, k_projs, v_projs, groups) -> torch.Tensor:
+    """``Attention.forward`` of the prompt tokens on the image tokens: the query (B, N, c)
+    and output projections on all prompts, the core on each group's projected keys and values."""
+    parts = [
+        _attention_core(attention, q_proj[group], k, v) for group, k, v in zip(groups, k_projs, v_projs)
+    ]
+    return attention.out_proj(torch.cat(parts) if len(parts) > 1 else parts[0])
 
 
-def _attend(attention: Attention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``Attention.forward`` after its input projections (already applied to q, k, v)."""
+def _image_to_token(attention: Attention, q_projs, k_proj, v_proj, groups) -> list[torch.Tensor]:
+    """``Attention.forward`` of the image tokens on the prompt tokens, one output per
+    group: the key and value projections (B, N, c) were made on all prompts."""
+    return [
+        attention.out_proj(_attention_core(attention, q, k_proj[group], v_proj[group]))
+        for group, q in zip(groups, q_projs)
+    ]
+
+
+def _attention_core(attention: Attention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``Attention.forward`` between its input and output projections (q, k, v projected)."""
     q = attention._separate_heads(q, attention.num_heads)
     k = attention._separate_heads(k, attention.num_heads)
     v = attention._separate_heads(v, attention.num_heads)
@@ -251,5 +344,4 @@ def _attend(attention: Attention, q: torch.Tensor, k: torch.Tensor, v: torch.Ten
     attn = attn / math.sqrt(c_per_head)
     attn = torch.softmax(attn, dim=-1)
     out = attn @ v
-    out = attention._recombine_heads(out)
-    return attention.out_proj(out)
+    return attention._recombine_heads(out)

@@ -14,7 +14,7 @@ import torch
 from segment_anything.modeling import MaskDecoder, PromptEncoder, TwoWayTransformer
 
 from sgcli.segment.sam import SamConfig, SamSegmentator
-from sgcli.segment.sam_decoder import decode_prompts
+from sgcli.segment.sam_decoder import CPU_CHUNK_BYTES, decode_prompts
 from tests.segment.test_sam import frame_of, scene, tiny_sam
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -65,25 +65,39 @@ def image_embedding(prompt_encoder: PromptEncoder, seed: int) -> torch.Tensor:
     return torch.randn(1, prompt_encoder.embed_dim, h, w, generator=generator)
 
 
+def group_bytes(prompt_encoder, prompts_per_group: int) -> int:
+    """A ``chunk_bytes`` that makes the transformer's groups ``prompts_per_group`` prompts."""
+    h, w = prompt_encoder.image_embedding_size
+    return prompts_per_group * 4 * h * w * prompt_encoder.embed_dim
+
+
 @torch.inference_mode()
-def check_bits(prompt_encoder, decoder, batch: int, multimask: bool = True, seed: int = 0):
+def check_bits(prompt_encoder, decoder, batch: int, multimask: bool = True, seed: int = 0, chunk_bytes=None):
+    """decode_prompts against the official decoder on all B prompts at once: every
+    prompt's masks, those of about half, and of one (``chunk_bytes`` groups the image side)."""
     embedding = image_embedding(prompt_encoder, seed)
     image_pe = prompt_encoder.get_dense_pe()
     sparse, dense = prompts(prompt_encoder, batch, seed)
     low_res, iou_preds = decoder(embedding, image_pe, sparse, dense, multimask)
-    every = decode_prompts(decoder, embedding, image_pe, sparse, dense[:1], multimask)
+
+    def decode(thresh=None):
+        return decode_prompts(decoder, embedding, image_pe, sparse, dense[:1], multimask, thresh, chunk_bytes)
+
+    every = decode()
     assert torch.equal(every.iou_preds, iou_preds)
     assert torch.equal(every.rows, torch.arange(batch))
     assert torch.equal(every.low_res, low_res)
-    # a threshold that keeps some prompts' masks and not others'
+    # thresholds that keep some prompts' masks and not others', and one prompt's
     best = iou_preds.max(dim=1).values
-    thresh = float(best.median()) if batch > 1 else float(best[0]) + 1.0
-    some = decode_prompts(decoder, embedding, image_pe, sparse, dense[:1], multimask, thresh)
-    expected_rows = torch.nonzero((iou_preds > thresh).any(dim=1)).flatten()
-    assert len(expected_rows) < batch
-    assert torch.equal(some.iou_preds, iou_preds)
-    assert torch.equal(some.rows, expected_rows)
-    assert torch.equal(some.low_res, low_res[expected_rows])
+    ranked = best.sort(descending=True).values
+    thresholds = [float(best.median()), float(ranked[1])] if batch > 1 else [float(best[0]) + 1.0]
+    for thresh in thresholds:
+        some = decode(thresh)
+        expected_rows = torch.nonzero((iou_preds > thresh).any(dim=1)).flatten()
+        assert len(expected_rows) < batch
+        assert torch.equal(some.iou_preds, iou_preds)
+        assert torch.equal(some.rows, expected_rows)
+        assert torch.equal(some.low_res, low_res[expected_rows])
 
 
 @pytest.mark.parametrize("batch", [1, 2, 3, 7, 16, 33])
@@ -96,14 +110,47 @@ def test_released_size_decoder_bits(released, batch):
     check_bits(*released, batch, seed=batch)
 
 
+@pytest.mark.parametrize(("batch", "per_group"), [(13, 2), (13, 3), (8, 4), (9, 5)])
+def test_released_size_decoder_bits_in_groups(released, batch, per_group):
+    """The image side in groups of 2-5 prompts (upscaling: 2), the token side on all B:
+    the official decoder's bits on all B at once."""
+    check_bits(*released, batch, seed=batch + per_group, chunk_bytes=group_bytes(released[0], per_group))
+
+
+@pytest.mark.parametrize("batch", [2, 7, 16])
+def test_tiny_sam_decoder_bits_in_groups(tiny, batch):
+    check_bits(*tiny, batch, seed=batch, chunk_bytes=group_bytes(tiny[0], 2))
+
+
 def test_single_mask_output_and_two_threads(tiny):
     check_bits(*tiny, 5, multimask=False)
+    check_bits(*tiny, 6, multimask=False, chunk_bytes=group_bytes(tiny[0], 3))
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        check_bits(*released_size_decoder(tokens=16), 4, seed=1)
+        released = released_size_decoder(tokens=16)
+        check_bits(*released, 4, seed=1)
+        check_bits(*released, 11, seed=2, chunk_bytes=group_bytes(released[0], 3))
     finally:
         torch.set_num_threads(threads)
+
+
+def test_cpu_groups_split_the_image_side_only(released):
+    """With the CPU budget the second block's image-side projections see groups of
+    prompts (a 32x32-token image is 1 MiB a prompt: 16 a group) and its token-side
+    projections all B prompts, and the bits are the official ones."""
+    prompt_encoder, decoder = released
+    second = decoder.transformer.layers[1]
+    image_keys = BatchSizes(second.cross_attn_token_to_image.k_proj)
+    token_keys = BatchSizes(second.cross_attn_image_to_token.k_proj)
+    try:
+        check_bits(prompt_encoder, decoder, 33, seed=3, chunk_bytes=CPU_CHUNK_BYTES)
+    finally:
+        image_keys.handle.remove()
+        token_keys.handle.remove()
+    # the official decoder's call first, then decode_prompts' (one per threshold)
+    assert image_keys.sizes[:3] == [33, 16, 17]
+    assert set(token_keys.sizes) == {33}
 
 
 def test_rejects_images_and_dense_embeddings_per_prompt(tiny):
