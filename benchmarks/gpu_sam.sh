@@ -29,6 +29,8 @@ for side in $SIDES; do
   step "compare-${side}x${side}" --points-per-side "$side" --rerun-before
 done
 first=${SIDES%% *}
-step "autocast-bf16-${first}x${first}" --points-per-side "$first" --encoder-autocast bf16
+if [ "$DEVICE" != cpu ]; then  # sgcli refuses encoder autocast on a CPU (docs/propose.md)
+  step "autocast-bf16-${first}x${first}" --points-per-side "$first" --encoder-autocast bf16
+fi
 step "batch-sweep" --points-per-side "$first" --sweep "$SWEEP"
 echo "outputs in $OUT"

@@ -26,7 +26,7 @@ from sgcli.datasets.graspnet import CAMERAS
 from sgcli.datasets.ocid import GRASP_ASSIGNMENTS
 from sgcli.datasets.registry import DATASETS
 from sgcli.fewshot.registry import EMBEDDERS
-from sgcli.segment.registry import SAM_MODELS, SEGMENTATORS
+from sgcli.segment.registry import SAM_ENCODER_AUTOCAST, SAM_MODELS, SEGMENTATORS
 from sgcli.structures.episodes import SUPPORT_MODES
 
 
@@ -42,6 +42,7 @@ Camera = choice(CAMERAS)
 SupportMode = choice(SUPPORT_MODES)
 GraspAssignment = choice(GRASP_ASSIGNMENTS)
 SamModel = choice(SAM_MODELS)
+SamEncoderAutocast = choice(SAM_ENCODER_AUTOCAST)
 
 DatasetArg = Annotated[Dataset, typer.Argument(help="The dataset's reader.", show_default=False)]
 RootOpt = Annotated[

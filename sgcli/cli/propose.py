@@ -18,6 +18,7 @@ from sgcli.cli.options import (
     GraspAssignmentOpt,
     QuietOpt,
     RootOpt,
+    SamEncoderAutocast,
     SamModel,
     SegmentatorOpt,
     SplitFileOpt,
@@ -58,6 +59,7 @@ def propose(
     stability_score_thresh: Annotated[float, typer.Option(help="Keep masks with stability above this.", rich_help_panel=SAM)] = 0.95,
     stability_score_offset: Annotated[float, typer.Option(help="Logit offset of the stability score.", rich_help_panel=SAM)] = 1.0,
     box_nms_thresh: Annotated[float, typer.Option(help="Box IoU of the non-maximum suppression.", rich_help_panel=SAM)] = 0.7,
+    sam_encoder_autocast: Annotated[SamEncoderAutocast, typer.Option(help="Image encoder under torch.autocast (--device cuda only; not bit-identical to SAM's float32 masks).", rich_help_panel=SAM)] = "off",
     predictions: Annotated[Path | None, typer.Option(help="coco-json: COCO results file of masks.")] = None,
     images_json: Annotated[Path | None, typer.Option(help="coco-json: COCO file whose images map ids to file names.")] = None,
     min_area: Annotated[float, typer.Option(help="Drop candidates under this fraction of the image.", rich_help_panel=FILTER)] = 0.003,
@@ -69,7 +71,8 @@ def propose(
 ) -> None:
     """Propose candidate masks with a zero-shot segmentator, filter them, cache them."""
     sam_options = ("sam_checkpoint", "sam_model", "points_per_side", "points_per_batch", "pred_iou_thresh",
-                   "stability_score_thresh", "stability_score_offset", "box_nms_thresh")  # fmt: skip
+                   "stability_score_thresh", "stability_score_offset", "box_nms_thresh",
+                   "sam_encoder_autocast")  # fmt: skip
     refuse_foreign_options(
         ctx,
         segmentator, {**dict.fromkeys(sam_options, "sam"), "predictions": "coco-json", "images_json": "coco-json"}
@@ -88,6 +91,7 @@ def propose(
         stability_score_thresh=stability_score_thresh,
         stability_score_offset=stability_score_offset,
         box_nms_thresh=box_nms_thresh,
+        encoder_autocast=sam_encoder_autocast,
         device=device,
         predictions=predictions,
         images_json=images_json,

@@ -79,6 +79,9 @@ def build_coco_json(
 #: SAM's model sizes (``sgcli.segment.sam.MODELS`` holds their widths; named here without
 #: importing torch, for ``--sam-model``'s choices)
 SAM_MODELS = ("vit_h", "vit_l", "vit_b")
+#: SAM's encoder autocast settings (``sgcli.segment.sam.ENCODER_AUTOCAST`` maps them to
+#: dtypes), for ``--sam-encoder-autocast``'s choices
+SAM_ENCODER_AUTOCAST = ("off", "bf16", "fp16")
 
 SEGMENTATORS: dict[str, Callable[..., Segmentator]] = checked_builders(
     "segmentator",

@@ -128,6 +128,7 @@ class SamConfig:
                 f"unknown --sam-encoder-autocast {self.encoder_autocast!r}; "
                 f"choose {', '.join(ENCODER_AUTOCAST)}"
             )
+        _refuse_cpu_autocast(self.encoder_autocast, self.device.split(":")[0])
         if self.model not in MODELS:
             raise ConfigError(_unknown_model(self.model))
         if self.points_per_side < 1 or self.points_per_batch < 1:
@@ -139,6 +140,16 @@ class SamConfig:
             raise ConfigError(
                 f"--stability-score-offset is {self.stability_score_offset}; give a value >= 0"
             )
+
+
+def _refuse_cpu_autocast(encoder_autocast: str, device_type: str) -> None:
+    """Encoder autocast is a GPU option: on this project's CPUs (no bf16/fp16 units)
+    bf16 autocast ran vit_b's encoder blocks 5-12x slower than float32 (docs/propose.md)."""
+    if encoder_autocast != "off" and device_type == "cpu":
+        raise ConfigError(
+            f"--sam-encoder-autocast {encoder_autocast} is for --device cuda (on a CPU it is "
+            "several times slower than float32 and not bit-identical); leave it off on a CPU"
+        )
 
 
 class SamSegmentator(Segmentator):
@@ -230,6 +241,7 @@ class SamSegmentator(Segmentator):
         if dtype is None:
             self.predictor.set_image(image, image_format="RGB")
             return
+        _refuse_cpu_autocast(self.settings.encoder_autocast, self.model.device.type)  # a model given in memory
         with torch.autocast(self.model.device.type, dtype=dtype):
             self.predictor.set_image(image, image_format="RGB")
         # the decoder runs in float32, as the official one

@@ -71,7 +71,7 @@ def fixed_choices():
     from sgcli.grasp.heads import PRESETS
     from sgcli.grasp.train import HEATMAP_SOURCES, KEEP, LOSS_REGIONS
     from sgcli.segment.candidate_filter import PLANE_FILLS
-    from sgcli.segment.registry import SAM_MODELS, SEGMENTATORS
+    from sgcli.segment.registry import SAM_ENCODER_AUTOCAST, SAM_MODELS, SEGMENTATORS
     from sgcli.stages.evaluate import MIOU_CLASSES, SKIPPED_PAIRS
     from sgcli.structures.episodes import SUPPORT_MODES
 
@@ -89,6 +89,7 @@ def fixed_choices():
         rows.append((command, "--sam-model", SAM_MODELS))
     rows += [
         (["propose"], "--plane-fill", PLANE_FILLS),
+        (["propose"], "--sam-encoder-autocast", SAM_ENCODER_AUTOCAST),
         (["train-heads"], "--preset", PRESETS),
         (["train-heads"], "--heatmap", HEATMAP_SOURCES),
         (["train-heads"], "--keep", KEEP),
@@ -130,7 +131,8 @@ def test_a_value_outside_the_choices_is_a_usage_error(synth_root, tmp_path):
 
 
 def test_sam_model_names_match_sams_own_table():
-    from sgcli.segment.registry import SAM_MODELS
-    from sgcli.segment.sam import MODELS
+    from sgcli.segment.registry import SAM_ENCODER_AUTOCAST, SAM_MODELS
+    from sgcli.segment.sam import ENCODER_AUTOCAST, MODELS
 
     assert SAM_MODELS == tuple(MODELS)
+    assert SAM_ENCODER_AUTOCAST == tuple(ENCODER_AUTOCAST)

@@ -68,6 +68,9 @@ def test_propose_bad_input(synth_root, predictions, tmp_path):
         (["--segmentator", "coco-json", "--predictions", tmp_path / "none.json"], "none.json: predictions file not found"),
         (["--segmentator", "nope"], "'nope' is not one of 'sam'"),  # Typer checks the choices
         (["--plane-fill", "blur"], "--plane-fill"),
+        # the option reaches SamConfig, which refuses it for a CPU before any checkpoint is read
+        (["--segmentator", "sam", "--sam-encoder-autocast", "bf16"], "--sam-encoder-autocast bf16 is for --device cuda"),
+        (["--sam-encoder-autocast", "bf16"], "--sam-encoder-autocast"),  # not an option of classic
     ]
     for extra, needle in cases:
         result = invoke(*base, *extra)

@@ -564,10 +564,24 @@ def test_more_than_255_masks_in_a_frame(sam):
 def test_encoder_autocast_is_named_in_the_config_and_checked(sam):
     settings = dict(points_per_side=4, pred_iou_thresh=0.1, stability_score_thresh=0.8)
     plain = SamSegmentator(SamConfig(None, **settings), model=sam)
-    bf16 = SamSegmentator(SamConfig(None, encoder_autocast="bf16", **settings), model=sam)
+    bf16 = SamSegmentator(SamConfig(None, encoder_autocast="bf16", device="cuda", **settings), model=sam)
     assert "encoder_autocast" not in plain.config()  # float32 caches keep their keys
     assert bf16.config()["encoder_autocast"] == "bf16"
-    proposals = bf16.propose(frame_of(scene()))
-    assert len(proposals) > 0 and proposals.scores.dtype == np.float32
     with pytest.raises(ConfigError, match="unknown --sam-encoder-autocast 'fp8'; choose off, bf16, fp16"):
         SamConfig(None, encoder_autocast="fp8")
+    # a GPU option: refused for a CPU, in the settings and for a model given on the CPU
+    for autocast in ("bf16", "fp16"):
+        with pytest.raises(ConfigError, match=f"--sam-encoder-autocast {autocast} is for --device cuda") as info:
+            SamConfig(None, encoder_autocast=autocast, device="cpu")
+        one_line_error(info)
+    with pytest.raises(ConfigError, match="--sam-encoder-autocast bf16 is for --device cuda"):
+        bf16.propose(frame_of(scene()))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="encoder autocast runs on a GPU only")
+def test_encoder_autocast_on_a_gpu():
+    settings = dict(points_per_side=4, pred_iou_thresh=0.1, stability_score_thresh=0.8, device="cuda")
+    model = tiny_sam().cuda()
+    bf16 = SamSegmentator(SamConfig(None, encoder_autocast="bf16", **settings), model=model)
+    proposals = bf16.propose(frame_of(scene()))
+    assert len(proposals) > 0 and proposals.scores.dtype == np.float32
