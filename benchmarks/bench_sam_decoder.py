@@ -15,7 +15,7 @@ point prompts; no weights are read. Three modes:
 The masks of every prompt are computed (no IoU threshold): the mask branch's
 share is then the largest it can be.
 
-    .venv/bin/python benchmarks/bench_sam_decoder.py --batch 64
+    .venv/bin/python benchmarks/bench_sam_decoder.py --batch 64 [--chunks 4,8,32]
     .venv/bin/python benchmarks/bench_sam_decoder.py --profile --batch 64
     .venv/bin/python benchmarks/bench_sam_decoder.py --sweep 16,32,64,128,256 --threads 1,2 --prompts 256
 """
@@ -63,6 +63,8 @@ def main() -> None:
     parser.add_argument("--sweep", type=lambda s: [int(b) for b in s.split(",")], default=None)
     parser.add_argument("--threads", type=lambda s: [int(t) for t in s.split(",")], default=[1])
     parser.add_argument("--prompts", type=int, default=256, help="prompts decoded per --sweep point")
+    parser.add_argument("--chunks", type=lambda s: [float(v) for v in s.split(",")], default=[],
+                        help="default mode: also decode_prompts with these chunk_bytes, in MiB")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(args.threads[0])
@@ -80,15 +82,17 @@ def main() -> None:
         elif args.sweep:
             sweep(args, decoder, embedding, image_pe, sparse, dense)
         else:
-            compare(decoder, embedding, image_pe, sparse, dense)
+            compare(decoder, embedding, image_pe, sparse, dense, args.chunks)
 
 
-def compare(decoder, embedding, image_pe, sparse, dense) -> None:
+def compare(decoder, embedding, image_pe, sparse, dense, chunks_mib) -> None:
     batch = len(sparse)
     with Usage() as usage:
         low_res, iou_preds = decoder(embedding, image_pe, sparse, dense.expand(batch, -1, -1, -1), True)
     print(f"official MaskDecoder, {batch} prompts:         {usage}")
-    for name, chunk_bytes in (("all at once", None), ("CPU groups", CPU_CHUNK_BYTES)):
+    runs = [("all at once", None), ("CPU groups", CPU_CHUNK_BYTES)]
+    runs += [(f"{mib:g} MiB", int(mib * 2**20)) for mib in chunks_mib]
+    for name, chunk_bytes in runs:
         with Usage() as usage:
             out = decode_prompts(decoder, embedding, image_pe, sparse, dense[:1], chunk_bytes=chunk_bytes)
         same = torch.equal(out.low_res, low_res) and torch.equal(out.iou_preds, iou_preds)
