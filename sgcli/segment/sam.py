@@ -26,8 +26,9 @@ What is not the official code's is only where the work goes:
 - the decoder (:mod:`sgcli.segment.sam_decoder`) computes the image-side
   work all prompts of a batch share once, and the mask branch (output
   upscaling, hypernetwork product) only for prompts with an output whose
-  predicted IoU is above ``pred_iou_thresh``; its outputs are the official
-  decoder's bits;
+  predicted IoU is above ``pred_iou_thresh``, and on a CPU runs the
+  image-side work on small groups of prompts (``CPU_CHUNK_BYTES``); its
+  outputs are the official decoder's bits;
 - the IoU filter runs on the decoder's (3B,) IoU predictions before anything
   is upsampled; the official code upsamples every mask to full resolution
   first. Upsampling is per mask, so the survivors' logits are bit-identical;
