@@ -59,7 +59,7 @@ def main() -> None:
             cpu.append(seconds)
             peak.append(rss)
         _, _, trace = run([argv[0], "-X", "importtime", *argv[1:]])
-        torch = any(line.rstrip().endswith("| torch") for line in trace.splitlines())
+        torch = any(line.split("|")[-1].strip() == "torch" for line in trace.splitlines())
         print(f"{name:28s} {statistics.median(cpu):7.2f} {max(peak):8.0f}  {'yes' if torch else 'no'}", flush=True)
 
 
