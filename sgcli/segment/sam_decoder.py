@@ -242,8 +242,8 @@ def _transformer(
     attn_out = _token_to_image(
         attention,
         attention.q_proj(q),
-        [attention.k_proj(group_keys + shared.pe_tokens) for group_keys in keys],
-        [attention.v_proj(group_keys) for group_keys in keys],
+        (attention.k_proj(group_keys + shared.pe_tokens) for group_keys in keys),  # one group at a time
+        (attention.v_proj(group_keys) for group_keys in keys),
         groups,
     )
     queries = queries + attn_out
@@ -270,7 +270,9 @@ def _block(layer, queries, keys, query_pe, key_pe, groups):
 
     q = queries + query_pe
     attn_outs = _image_to_token(to_token, image_queries, to_token.k_proj(q), to_token.v_proj(queries), groups)
-    keys = [layer.norm4(group_keys + out) for group_keys, out in zip(keys, attn_outs)]
+    keys = list(keys)  # each group's keys replaced as its new ones are made: one batch of them held
+    for i, out in enumerate(attn_outs):
+        keys[i] = layer.norm4(keys[i] + out)
     return queries, keys
 
 
@@ -318,20 +320,21 @@ def _first_block(layer, queries, shared: _SharedImage, query_pe, groups):
 
 def _token_to_image(attention: Attention, q_proj, k_projs, v_projs, groups) -> torch.Tensor:
     """``Attention.forward`` of the prompt tokens on the image tokens: the query (B, N, c)
-    and output projections on all prompts, the core on each group's projected keys and values."""
+    and output projections on all prompts, the core on each group's projected keys and
+    values (iterables, read one group at a time)."""
     parts = [
         _attention_core(attention, q_proj[group], k, v) for group, k, v in zip(groups, k_projs, v_projs)
     ]
     return attention.out_proj(torch.cat(parts) if len(parts) > 1 else parts[0])
 
 
-def _image_to_token(attention: Attention, q_projs, k_proj, v_proj, groups) -> list[torch.Tensor]:
-    """``Attention.forward`` of the image tokens on the prompt tokens, one output per
-    group: the key and value projections (B, N, c) were made on all prompts."""
-    return [
-        attention.out_proj(_attention_core(attention, q, k_proj[group], v_proj[group]))
-        for group, q in zip(groups, q_projs)
-    ]
+def _image_to_token(attention: Attention, q_projs: list, k_proj, v_proj, groups):
+    """``Attention.forward`` of the image tokens on the prompt tokens, yielding one output
+    per group (the key and value projections (B, N, c) were made on all prompts); each
+    group's projected queries are let go once used."""
+    for group in groups:
+        q = q_projs.pop(0)
+        yield attention.out_proj(_attention_core(attention, q, k_proj[group], v_proj[group]))
 
 
 def _attention_core(attention: Attention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
