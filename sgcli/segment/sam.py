@@ -26,8 +26,9 @@ What is not the official code's is only where the work goes:
 - the decoder (:mod:`sgcli.segment.sam_decoder`) computes the image-side
   work all prompts of a batch share once, and the mask branch (output
   upscaling, hypernetwork product) only for prompts with an output whose
-  predicted IoU is above ``pred_iou_thresh``; its outputs are the official
-  decoder's bits;
+  predicted IoU is above ``pred_iou_thresh``, and on a CPU runs the
+  image-side work on small groups of prompts (``CPU_CHUNK_BYTES``); its
+  outputs are the official decoder's bits;
 - the IoU filter runs on the decoder's (3B,) IoU predictions before anything
   is upsampled; the official code upsamples every mask to full resolution
   first. Upsampling is per mask, so the survivors' logits are bit-identical;
@@ -76,7 +77,7 @@ from torchvision.ops.boxes import batched_nms
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError
 from sgcli.segment.base import Segmentator
-from sgcli.segment.sam_decoder import DecodedPrompts, decode_prompts
+from sgcli.segment.sam_decoder import CPU_CHUNK_BYTES, DecodedPrompts, decode_prompts
 from sgcli.store.digest import checkpoint_digest, state_sha256
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.frame import Frame
@@ -128,6 +129,7 @@ class SamConfig:
                 f"unknown --sam-encoder-autocast {self.encoder_autocast!r}; "
                 f"choose {', '.join(ENCODER_AUTOCAST)}"
             )
+        _refuse_cpu_autocast(self.encoder_autocast, self.device.split(":")[0])
         if self.model not in MODELS:
             raise ConfigError(_unknown_model(self.model))
         if self.points_per_side < 1 or self.points_per_batch < 1:
@@ -139,6 +141,16 @@ class SamConfig:
             raise ConfigError(
                 f"--stability-score-offset is {self.stability_score_offset}; give a value >= 0"
             )
+
+
+def _refuse_cpu_autocast(encoder_autocast: str, device_type: str) -> None:
+    """Encoder autocast is a GPU option: on this project's CPUs (no bf16/fp16 units)
+    bf16 autocast ran vit_b's encoder blocks 5-12x slower than float32 (docs/propose.md)."""
+    if encoder_autocast != "off" and device_type == "cpu":
+        raise ConfigError(
+            f"--sam-encoder-autocast {encoder_autocast} is for --device cuda (on a CPU it is "
+            "several times slower than float32 and not bit-identical); leave it off on a CPU"
+        )
 
 
 class SamSegmentator(Segmentator):
@@ -230,6 +242,7 @@ class SamSegmentator(Segmentator):
         if dtype is None:
             self.predictor.set_image(image, image_format="RGB")
             return
+        _refuse_cpu_autocast(self.settings.encoder_autocast, self.model.device.type)  # a model given in memory
         with torch.autocast(self.model.device.type, dtype=dtype):
             self.predictor.set_image(image, image_format="RGB")
         # the decoder runs in float32, as the official one
@@ -291,6 +304,7 @@ class SamSegmentator(Segmentator):
             dense[:1],
             multimask_output=True,
             iou_thresh=thresh if thresh > 0.0 else None,
+            chunk_bytes=CPU_CHUNK_BYTES,
         )
 
     def _prompt_embeddings(
