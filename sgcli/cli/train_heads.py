@@ -27,7 +27,7 @@ from sgcli.cli.options import (
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.grasp.bins import WIDTH_CLASSES
-from sgcli.grasp.heads import HEADS, PRESETS, UPSAMPLE
+from sgcli.grasp.heads import HEADS, LR_SCHEDULES, PRESETS, UPSAMPLE
 from sgcli.grasp.targets import MAPS, PATCHES, SELECTIONS
 from sgcli.grasp.train import AUGMENTATIONS, HEATMAP_SOURCES, KEEP, LOSS_REGIONS
 from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
@@ -56,6 +56,7 @@ def train_heads_command(
     selection: Annotated[str, typer.Option(help=f"Grasps drawn per object: {' or '.join(SELECTIONS)} (stride: FSG-Net's score filter and stride subsample of 300; top: the 300 best).")] = "stride",
     augment: Annotated[str, typer.Option(help=f"Augmentation: {', '.join(AUGMENTATIONS)} (fsg: zoom 1-1.35 and rotation +-5 degrees; flip: flips and translation; rotate: flips, zoom and any rotation).")] = "fsg",
     upsample: Annotated[str | None, typer.Option(help=f"Decoder upsampling: {' or '.join(UPSAMPLE)} (default: the preset's, bilinear as FSG-Net).")] = None,
+    lr_schedule: Annotated[str | None, typer.Option(help=f"Learning rate over the epochs: {' or '.join(LR_SCHEDULES)} (default: the preset's; cpu: cosine, paper: constant).")] = None,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,
     camera: CameraOpt = "kinect",
@@ -72,7 +73,7 @@ def train_heads_command(
     request = TrainHeadsRequest(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
         embedder, out, batch_size, lr, device, loss_region, validation_fraction, keep,
-        width_classes, patch, grasp_maps, selection, augment, upsample,
+        width_classes, patch, grasp_maps, selection, augment, upsample, lr_schedule,
     )  # fmt: skip
     say = err_console if as_json else console  # --json: stdout holds the JSON only
     with progress_bar("train") as bar:

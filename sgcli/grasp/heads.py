@@ -23,6 +23,7 @@ replaces it with a 2x2 transposed convolution).
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 
 import torch
@@ -46,6 +47,10 @@ class HeadsPreset:
     #: how the decoder doubles its resolution: ``bilinear`` (FSG-Net's ``Up``) or ``transposed``
     #: (a 2x2 transposed convolution, sgcli before issue 11; checkpoints of then read as it)
     upsample: str = "bilinear"
+    #: the learning rate over the epochs: ``constant`` (the paper preset's, and every checkpoint
+    #: written before the option) or ``cosine`` (half a cosine from ``lr`` at the first epoch
+    #: towards 0 at the last, set once per epoch: the last epochs' weights settle)
+    lr_schedule: str = "constant"
 
     def widths(self, head: str) -> tuple[int, ...]:
         return getattr(self, head)
@@ -58,20 +63,33 @@ PRESETS = {
     "paper": HeadsPreset("paper", (4, 8, 16, 32), (32, 64, 128, 256, 512), (16, 32, 64, 128, 256), 640, 1e-4, 4),
     # Few epochs on a CPU: weighting the rare graspable pixels (under 1 % of a frame) makes the
     # quality head leave the all-background solution sooner. The paper preset keeps plain CE.
-    "cpu": HeadsPreset("cpu", (4, 8, 16, 32), (8, 16, 32, 64), (8, 16, 32, 64), 160, 3e-3, 8, 4.0),
+    # Cosine decay (an sgcli choice): with a constant 3e-3 the demo's held-out angle figures swung
+    # by 0.09 from one epoch to the next, so the last epoch's weights were a lottery.
+    "cpu": HeadsPreset("cpu", (4, 8, 16, 32), (8, 16, 32, 64), (8, 16, 32, 64), 160, 3e-3, 8, 4.0, lr_schedule="cosine"),
 }
 
 
 UPSAMPLE = ("bilinear", "transposed")
+LR_SCHEDULES = ("constant", "cosine")
 
 
-def get_preset(name: str, upsample: str | None = None) -> HeadsPreset:
-    """A preset by name; ``upsample`` replaces its decoder's upsampling when given."""
+def get_preset(name: str, upsample: str | None = None, lr_schedule: str | None = None) -> HeadsPreset:
+    """A preset by name; ``upsample`` and ``lr_schedule`` replace the preset's when given."""
     if name not in PRESETS:
         raise ConfigError(f"unknown --preset {name!r}; choose one of {', '.join(PRESETS)}")
     if upsample is not None and upsample not in UPSAMPLE:
         raise ConfigError(f"unknown --upsample {upsample!r}; choose {' or '.join(UPSAMPLE)}")
-    return PRESETS[name] if upsample is None else replace(PRESETS[name], upsample=upsample)
+    if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
+        raise ConfigError(f"unknown --lr-schedule {lr_schedule!r}; choose {' or '.join(LR_SCHEDULES)}")
+    preset = PRESETS[name] if upsample is None else replace(PRESETS[name], upsample=upsample)
+    return preset if lr_schedule is None else replace(preset, lr_schedule=lr_schedule)
+
+
+def scheduled_lr(preset: HeadsPreset, base_lr: float, epoch: int, epochs: int) -> float:
+    """The learning rate of (0-based) ``epoch`` of ``epochs`` under the preset's schedule."""
+    if preset.lr_schedule == "cosine" and epochs > 1:
+        return base_lr * 0.5 * (1.0 + math.cos(math.pi * epoch / epochs))
+    return base_lr
 
 
 class _DoubleConv(nn.Sequential):

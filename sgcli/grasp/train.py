@@ -33,7 +33,7 @@ from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
-from sgcli.grasp.heads import HEADS, get_preset
+from sgcli.grasp.heads import HEADS, get_preset, scheduled_lr
 from sgcli.grasp.targets import TargetRules, WorkGrid, grasp_targets, grasp_widths, head_inputs
 from sgcli.grasp.validation import head_figures, score_of
 from sgcli.store.candidates import CandidateStore
@@ -226,6 +226,7 @@ def train_heads(
     augmentation: str = "fsg",
     upsample: str | None = None,
     trained_on: dict | None = None,
+    lr_schedule: str | None = None,
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
 
@@ -240,10 +241,10 @@ def train_heads(
     weights the head keeps (``last``, the default: a held-out set of a few frames picks a noisy
     best; ``best``), and a kept head that collapsed is marked in ``checkpoint.collapsed``.
     ``rules`` (``sgcli.grasp.targets.TargetRules``), ``augmentation`` (``AUGMENTATIONS``) and
-    ``upsample`` (None: the preset's) are recorded; a checkpoint is resumed only with the same.
+    ``upsample`` and ``lr_schedule`` (None: the preset's) are recorded; a checkpoint is resumed only with the same.
     ``trained_on`` (``sgcli.grasp.checkpoint.trained_on``) is recorded as given.
     """
-    preset = get_preset(preset_name, upsample)
+    preset = get_preset(preset_name, upsample, lr_schedule)
     if augmentation not in AUGMENTATIONS:
         raise ConfigError(f"unknown --augment {augmentation!r}; choose {', '.join(AUGMENTATIONS)}")
     unknown = set(heads) - set(HEADS)
@@ -326,6 +327,8 @@ def train_heads(
         count = 0
         for head in active:
             nets[head].train()
+            for group in optims[head].param_groups:  # per epoch: a resumed run sets the same rate
+                group["lr"] = scheduled_lr(preset, lr or preset.lr, epoch, epochs)
         for step, batch in enumerate(loader):
             inputs = batch[0].to(torch_device)
             # the masked loss regions: the target's patches (graspable) or every drawn one's (labelled)

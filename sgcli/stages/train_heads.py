@@ -54,6 +54,7 @@ class TrainHeadsRequest:
     selection: str = "stride"
     augmentation: str = "fsg"
     upsample: str | None = None
+    lr_schedule: str | None = None  # None: the preset's (cpu: cosine, paper: constant)
 
     def __post_init__(self) -> None:
         check_number("--epochs", self.epochs, minimum=1, integer=True)
@@ -111,7 +112,7 @@ def run_train_heads(
             bins=Bins.for_widths(dataset.grasp_width_range, request.width_classes), dataset_name=dataset.name,
             loss_region=request.loss_region, validation_fraction=request.validation_fraction, keep=request.keep,
             epoch_report=epoch_report, rules=TargetRules(request.patch, request.grasp_maps, request.selection),
-            augmentation=request.augmentation, upsample=request.upsample,
+            augmentation=request.augmentation, upsample=request.upsample, lr_schedule=request.lr_schedule,
             trained_on=trained_on(sources, (s.key for s in samples)),
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)

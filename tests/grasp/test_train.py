@@ -176,3 +176,19 @@ def test_the_loss_regions_count_their_pixels(trained, tmp_path):
             train_heads(dataset, samples[:16], candidates, tmp_path / "graspable.pt", "cpu", 2, heads=("angle",), seed=0, loss_region="all", **GRASPNET)
     assert {r: c.loss_region for r, c in runs.items()} == {r: r for r in LOSS_REGIONS}
     assert len({c.losses["angle"][0] for c in runs.values()}) == len(LOSS_REGIONS)
+
+def test_the_cpu_preset_decays_the_learning_rate_along_a_cosine(trained):
+    from sgcli.grasp.heads import PRESETS, get_preset, scheduled_lr
+
+    checkpoint = trained[4]
+    cpu, paper = PRESETS["cpu"], PRESETS["paper"]
+    assert checkpoint.preset.lr_schedule == "cosine" and paper.lr_schedule == "constant"
+    rates = [scheduled_lr(cpu, 3e-3, e, 10) for e in range(10)]
+    assert rates[0] == 3e-3 and all(a > b > 0 for a, b in zip(rates, rates[1:]))
+    assert [scheduled_lr(paper, 1e-4, e, 10) for e in (0, 9)] == [1e-4, 1e-4]
+    assert get_preset("cpu", lr_schedule="constant").lr_schedule == "constant"
+    # the last epoch ran at the schedule's last rate (the optimiser state saved with it)
+    for head in ("quality", "angle", "width"):
+        assert checkpoint.optimizer[head]["param_groups"][0]["lr"] == pytest.approx(rates[-1])
+    with pytest.raises(SgcliError, match="lr-schedule"):
+        get_preset("cpu", lr_schedule="linear")
