@@ -23,6 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import scipy.io
+import torch
 
 from sgcli.cluster.targets import build_target
 from sgcli.store.atomic import partial_path
@@ -133,9 +134,31 @@ def _without_timings(value):
     return value
 
 
+def _same_values(x, y) -> bool:
+    if isinstance(x, torch.Tensor) or isinstance(y, torch.Tensor):
+        return isinstance(x, torch.Tensor) and isinstance(y, torch.Tensor) and torch.equal(x, y)
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(_same_values(x[k], y[k]) for k in x)
+    if isinstance(x, list | tuple) and isinstance(y, list | tuple):
+        return len(x) == len(y) and all(_same_values(u, v) for u, v in zip(x, y))
+    return x == y
+
+
+def same_checkpoint(a: Path, b: Path, workdirs: tuple[Path, Path]) -> list[str]:
+    """Heads checkpoints: every field equal, the recorded training root (``trained_on.root``, an
+    absolute path in each run's folder) compared with the run's folder replaced."""
+    ca, cb = (torch.load(p, map_location="cpu", weights_only=True) for p in (a, b))
+    for data, workdir in ((ca, workdirs[0]), (cb, workdirs[1])):
+        if "root" in data.get("trained_on", {}):
+            data["trained_on"]["root"] = _text(data["trained_on"]["root"], workdir)
+    return [] if _same_values(ca, cb) else [f"{b}: differs from {a}"]
+
+
 def same_file(a: Path, b: Path, workdirs: tuple[Path, Path]) -> list[str]:
     if a.suffix == ".h5":
         return same_h5(a, b, workdirs)
+    if a.suffix == ".pt":
+        return same_checkpoint(a, b, workdirs)
     if a.suffix == ".mat":  # scipy writes the time of writing into the header: compare the variables
         va, vb = (scipy.io.loadmat(p) for p in (a, b))
         keys = [k for k in va if not k.startswith("__")]
