@@ -54,6 +54,15 @@ def check_intrinsics(K: np.ndarray, source: Path | str) -> None:
         )
 
 
+def load_npy(path: Path, dtype, fix: str, what: str = ".npy file") -> np.ndarray:
+    """A ``.npy`` array (never a pickle) as ``dtype``; a file numpy cannot read is a DataError
+    naming the file and ``fix``."""
+    try:
+        return np.asarray(np.load(path, allow_pickle=False), dtype)
+    except (OSError, ValueError, TypeError) as exc:
+        raise DataError(f"{path}: not a readable {what} ({' '.join(str(exc).split())[:120]}); {fix}") from None
+
+
 def read_depth(path: Path, factor: float = 1000.0) -> np.ndarray:
     """Depth in metres from a uint16 png (millimetres / ``factor``) or a float ``.npy`` in metres."""
     path = Path(path)
@@ -61,12 +70,7 @@ def read_depth(path: Path, factor: float = 1000.0) -> np.ndarray:
     if path.suffix == ".npy":
         if not path.is_file():
             raise DataError(f"{path}: depth file not found")
-        try:
-            depth = np.asarray(np.load(path, allow_pickle=False), np.float32)
-        except (OSError, ValueError, TypeError) as exc:
-            raise DataError(
-                f"{path}: not a readable depth .npy ({' '.join(str(exc).split())[:120]}); pass HxW float metres"
-            ) from None
+        depth = load_npy(path, np.float32, "pass HxW float metres", "depth .npy")
         if depth.ndim != 2:
             raise DataError(f"{path}: depth of shape {depth.shape}, expected HxW metres")
         depth[~(np.isfinite(depth) & (depth > 0))] = np.nan  # holes: zero, negative, NaN or inf

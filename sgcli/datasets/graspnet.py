@@ -34,7 +34,7 @@ import numpy as np
 import scipy.io
 
 from sgcli.datasets.base import Dataset, FrameLabels, FrameRef, InstanceInfo, SplitSpec
-from sgcli.datasets.camera import check_intrinsics
+from sgcli.datasets.camera import check_intrinsics, load_npy
 from sgcli.datasets.imageio import check_depth_factor, read_depth_mm, read_label, read_rgb
 from sgcli.datasets.splits import SplitDef, check_split_ids, load_split_file
 from sgcli.errors import ConfigError, DataError
@@ -211,12 +211,7 @@ class GraspNetDataset(Dataset):
                 raise DataError(
                     f"{path}: no intrinsic_matrix and no {cam_k.name} beside it; re-extract the scene"
                 )
-            try:
-                intrinsics = np.asarray(np.load(cam_k, allow_pickle=False), np.float64)
-            except (OSError, ValueError, TypeError) as exc:
-                raise DataError(
-                    f"{cam_k}: not a readable .npy file ({' '.join(str(exc).split())[:100]}); re-extract the scene"
-                ) from None
+            intrinsics = load_npy(cam_k, np.float64, "re-extract the scene")
             path = cam_k
         if intrinsics.shape != (3, 3):
             raise DataError(f"{path}: intrinsics of shape {intrinsics.shape}, expected 3x3; re-extract the scene")

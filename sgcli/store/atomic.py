@@ -114,21 +114,11 @@ def atomic_text_lines(path: Path) -> Iterator:
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through ``<path>.tmp`` and a rename.
+    """Write ``text`` to ``path`` through ``<path>.tmp`` and a rename (:func:`atomic_text_lines`).
 
     Raises:
         SgcliError: the folder cannot be created or written.
     """
-    path = Path(path)
-    tmp = temporary_path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise SgcliError(f"{path}: cannot write it ({exc}); pass a writable output folder") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    with atomic_text_lines(path) as handle:
+        handle.write(text)
+    return Path(path)

@@ -36,6 +36,7 @@ from sgcli.segment.classic.regions import (
     largest_blob,
     solidity,
     to_lab,
+    touching_pairs,
 )
 
 
@@ -150,24 +151,21 @@ def face_unions(
     outlines = [int(r.sum()) for r in rings]
     compact = [solidity(m) for m in masks]
     out = []
-    for i in range(len(masks)):
-        for j in range(i + 1, len(masks)):
-            (xi, yi, wi, hi), (xj, yj, wj, hj) = boxes[i], boxes[j]
-            if xi > xj + wj or xj > xi + wi or yi > yj + hj or yj > yi + hi:
-                continue
-            # the work on the two boxes' joint extent only
-            x0, y0 = min(xi, xj), min(yi, yj)
-            win = (slice(y0, max(yi + hi, yj + hj)), slice(x0, max(xi + wi, xj + wj)))
-            a, b = masks[i][win], masks[j][win]
-            if (a & b).sum() > 0.1 * min(areas[i], areas[j]):
-                continue
-            outline = outlines[i] if areas[i] <= areas[j] else outlines[j]
-            if (rings[i][win] & b).sum() < c.group_shared * outline:
-                continue
-            s = solidity(a | b)
-            if s < c.group_solidity or s < min(compact[i], compact[j]):
-                continue
-            out.append((0.5 * (regions[i][0] + regions[j][0]), masks[i] | masks[j], True))
+    for i, j in touching_pairs(boxes):
+        (xi, yi, wi, hi), (xj, yj, wj, hj) = boxes[i], boxes[j]
+        # the work on the two boxes' joint extent only
+        x0, y0 = min(xi, xj), min(yi, yj)
+        win = (slice(y0, max(yi + hi, yj + hj)), slice(x0, max(xi + wi, xj + wj)))
+        a, b = masks[i][win], masks[j][win]
+        if (a & b).sum() > 0.1 * min(areas[i], areas[j]):
+            continue
+        outline = outlines[i] if areas[i] <= areas[j] else outlines[j]
+        if (rings[i][win] & b).sum() < c.group_shared * outline:
+            continue
+        s = solidity(a | b)
+        if s < c.group_solidity or s < min(compact[i], compact[j]):
+            continue
+        out.append((0.5 * (regions[i][0] + regions[j][0]), masks[i] | masks[j], True))
     return out
 
 

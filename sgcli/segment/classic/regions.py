@@ -30,6 +30,16 @@ def kernel(side: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
 
 
+def touching_pairs(boxes: list[tuple[int, int, int, int]]):
+    """(i, j), i < j, of the ``cv2.boundingRect`` boxes (x, y, w, h) that touch or overlap: the
+    candidate pairs of a merge, before any per-pixel test."""
+    for i, (xi, yi, wi, hi) in enumerate(boxes):
+        for j in range(i + 1, len(boxes)):
+            xj, yj, wj, hj = boxes[j]
+            if not (xi > xj + wj or xj > xi + wi or yi > yj + hj or yj > yi + hi):
+                yield i, j
+
+
 def to_lab(rgb: np.ndarray, lightness_weight: float) -> np.ndarray:
     """(H, W, 3) uint8 RGB -> (H, W, 3) float32 Lab (L in 0..100) with L weighted."""
     lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2LAB)

@@ -53,6 +53,7 @@ from sgcli.segment.classic.regions import (
     pixel_scale,
     solidity,
     to_lab,
+    touching_pairs,
 )
 from sgcli.segment.classic.split import boundary_kind, split_region
 from sgcli.segment.grabcut import grabcut_foreground
@@ -442,17 +443,13 @@ def touching_unions(
     grown = [cv2.dilate(m.astype(np.uint8), kernel(side)).astype(bool) for m, _ in regions]
     boxes = [cv2.boundingRect(g.astype(np.uint8)) for g in grown]
     out = []
-    for i in range(len(regions)):
-        for j in range(i + 1, len(regions)):
-            (xi, yi, wi, hi), (xj, yj, wj, hj) = boxes[i], boxes[j]
-            if xi > xj + wj or xj > xi + wi or yi > yj + hj or yj > yi + hi:
+    for i, j in touching_pairs(boxes):
+        if not (grown[i] & regions[j][0]).any():
+            continue
+        if c.cut_at_edges:
+            kind = boundary_kind(c, regions[i][0], regions[j][0], grown[i], grown[j], height, jump)
+            if kind == "edge":
                 continue
-            if not (grown[i] & regions[j][0]).any():
-                continue
-            if c.cut_at_edges:
-                kind = boundary_kind(c, regions[i][0], regions[j][0], grown[i], grown[j], height, jump)
-                if kind == "edge":
-                    continue
-            union = regions[i][0] | regions[j][0]
-            out.append((union, c.alternative_factor * region_score(c, union, height)))
+        union = regions[i][0] | regions[j][0]
+        out.append((union, c.alternative_factor * region_score(c, union, height)))
     return out
