@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sgcli.datasets.imageio import imread_quietly, read_rgb, write_png
+from sgcli.datasets.imageio import decode_image, read_rgb, write_png
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.segment.grabcut import grabcut_foreground
 from sgcli.store.atomic import check_writable
@@ -101,7 +101,7 @@ def read_mask(path: Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: mask file not found")
-    image = imread_quietly(path, cv2.IMREAD_UNCHANGED)
+    image = decode_image(path, colour=False)
     if image is None:
         raise DataError(f"{path}: not a readable image; pass a png mask (non-zero = target)")
     if image.ndim == 3:

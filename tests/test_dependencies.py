@@ -17,6 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 #: import name -> distribution name, where they differ
 DISTRIBUTION = {
     "cv2": "opencv-python-headless",
+    "PIL": "pillow",
     "segment_anything": "segment-anything",
     "skimage": "scikit-image",
 }

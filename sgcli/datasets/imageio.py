@@ -1,80 +1,78 @@
 """Reading dataset images with checks that turn bad files into one clear line.
 
-OpenCV decodes pngs with libpng, whose default handlers print ``libpng error: ...`` (a damaged
-file) or ``libpng warning: ...`` (e.g. an incorrect sRGB profile in a file that reads fine)
-straight to file descriptor 2, before sgcli's own one line. :func:`imread_quietly` keeps those
-lines off the terminal: the damaged file becomes sgcli's ``DataError``, and the warnings about
-readable files say nothing the user can act on.
+Images are decoded with Pillow, never with ``cv2.imread``: OpenCV decodes pngs with libpng, whose
+default handlers print ``libpng error: ...`` (a damaged file) or ``libpng warning: ...`` (an
+incorrect sRGB profile in a file that reads fine) straight to file descriptor 2, before sgcli's
+own one line, and silencing them means borrowing descriptor 2 from every thread of the process
+(a line another thread wrote inside libpng's message was lost that way). Pillow's decoders write
+nothing to stderr; a damaged file is an exception that becomes sgcli's ``DataError``. Pixels are
+OpenCV's own (png is lossless: identical arrays); :func:`decode_image` documents the modes.
 """
 
 from __future__ import annotations
 
-import os
-import sys
-import tempfile
-import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image, ImageOps
 
 from sgcli.errors import DataError
 
-_quiet_lock = threading.Lock()
-_quiet_readers = 0  # reads inside the redirection: the first one opens it, the last one closes it
-_quiet_saved: tuple[int, object] | None = None  # the real descriptor 2 and the file standing in
+#: what Pillow raises on a file it cannot decode (truncated or damaged data, not an image at all)
+_DECODE_ERRORS = (OSError, SyntaxError, ValueError, EOFError, Image.DecompressionBombError)
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-@contextmanager
-def _libpng_quiet() -> Iterator[None]:
-    """Descriptor 2 into a temporary file while OpenCV decodes; then back, and every captured
-    line that is not libpng's written out (another thread's output is delayed, never lost).
+def _png_colour_sixteen_bit(path: Path) -> bool:
+    """A png of 16-bit colour samples (IHDR: bit depth 16, colour type 2 or 6), which Pillow
+    reduces to 8 bits where OpenCV keeps 16."""
+    with open(path, "rb") as stream:
+        head = stream.read(26)
+    return head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR" and head[24] == 16 and head[25] in (2, 6)
 
-    Threads decode at once (the instance index reads labels in a pool), so the redirection is
-    counted: it opens with the first reader and closes with the last one.
+
+def decode_image(path: Path, colour: bool) -> np.ndarray | None:
+    """Decode ``path``; None where it is not a readable image.
+
+    ``colour=True`` is ``cv2.IMREAD_COLOR`` in RGB order: 8-bit RGB of any mode (alpha dropped,
+    grey and palette expanded, 16-bit samples reduced to their high byte) with the EXIF
+    orientation applied. ``colour=False`` is ``cv2.IMREAD_UNCHANGED``: grey as (H, W) uint8 or
+    uint16 (1-bit as 0/255), colour as (H, W, 3|4) uint8 in RGB(A) order, palette expanded to its
+    colours. A 16-bit colour png, which Pillow cannot hold, is refused rather than read at 8 bits.
     """
-    global _quiet_readers, _quiet_saved
-    with _quiet_lock:
-        if _quiet_readers == 0:
-            try:
-                sys.stderr.flush()
-                capture = tempfile.TemporaryFile()
-                saved = os.dup(2)
-                os.dup2(capture.fileno(), 2)
-                _quiet_saved = (saved, capture)
-            except (OSError, ValueError):  # no descriptor 2 to borrow: this read prints as is
-                _quiet_saved = None
-        _quiet_readers += 1
     try:
-        yield
-    finally:
-        with _quiet_lock:
-            _quiet_readers -= 1
-            if _quiet_readers == 0 and _quiet_saved is not None:
-                saved, capture = _quiet_saved
-                _quiet_saved = None
-                os.dup2(saved, 2)
-                os.close(saved)
-                capture.seek(0)
-                kept = [line for line in capture.read().splitlines(keepends=True) if not line.startswith(b"libpng ")]
-                capture.close()
-                if kept:
-                    os.write(2, b"".join(kept))
+        with Image.open(path) as image:
+            if colour:
+                image = ImageOps.exif_transpose(image)
+                if image.mode in ("I;16", "I;16B", "I;16L", "I"):
+                    grey = np.asarray(image).astype(np.uint32) >> 8
+                    return np.repeat(grey.astype(np.uint8)[..., None], 3, axis=2)
+                return np.asarray(image.convert("RGB"))
+            if _png_colour_sixteen_bit(path):
+                raise DataError(
+                    f"{path}: 16-bit colour png; save labels, masks and depth as single-channel pngs"
+                )
+            if image.mode in ("I;16", "I;16B", "I;16L"):
+                return np.asarray(image).astype(np.uint16)
+            if image.mode == "I":  # 32-bit grey (some writers' 16-bit files): keep what fits in 16 bits
+                values = np.asarray(image)
+                return values.astype(np.uint16) if values.min() >= 0 and values.max() <= 65535 else values
+            if image.mode in ("1", "L"):
+                return np.asarray(image.convert("L"))
+            if image.mode in ("RGB", "RGBA"):
+                return np.asarray(image)
+            has_alpha = image.mode in ("LA", "PA", "La") or "transparency" in image.info
+            return np.asarray(image.convert("RGBA" if has_alpha else "RGB"))
+    except _DECODE_ERRORS:
+        return None
 
 
-def imread_quietly(path: Path, flags: int) -> np.ndarray | None:
-    """``cv2.imread`` without libpng's own lines on stderr (None for an unreadable file)."""
-    with _libpng_quiet():
-        return cv2.imread(str(path), flags)
-
-
-def _read(path: Path, flags: int) -> np.ndarray:
+def _read(path: Path, colour: bool) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: file not found; check the dataset root and its layout")
-    image = imread_quietly(path, flags)
+    image = decode_image(path, colour)
     if image is None:
         raise DataError(f"{path}: not a readable image; re-extract or replace the file")
     return image
@@ -103,21 +101,16 @@ def check_image_suffix(path: Path, option: str) -> None:
 
 def read_rgb(path: Path) -> np.ndarray:
     """An 8-bit colour image -> (H, W, 3) uint8 RGB."""
-    image = _read(path, cv2.IMREAD_COLOR)
-    if image.dtype != np.uint8:
-        raise DataError(
-            f"{path}: colour image of dtype {image.dtype}, expected 8-bit; replace the file"
-        )
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return _read(path, colour=True)
 
 
 def read_depth_mm(path: Path, factor: float = 1000.0) -> np.ndarray:
     """A uint16 depth png (millimetres by default) -> (H, W) float32 metres, 0 -> NaN.
 
-    Read unchanged: PIL would decode 16-bit pngs as int32.
+    Read unchanged: the 16-bit samples as they are.
     """
     check_depth_factor(factor, path)
-    image = _read(path, cv2.IMREAD_UNCHANGED)
+    image = _read(path, colour=False)
     if image.ndim != 2 or image.dtype != np.uint16:
         raise DataError(
             f"{path}: depth must be a single-channel uint16 png in millimetres, "
@@ -130,7 +123,7 @@ def read_depth_mm(path: Path, factor: float = 1000.0) -> np.ndarray:
 
 def read_label(path: Path) -> np.ndarray:
     """A single-channel label png (8 or 16 bit) -> (H, W) int32."""
-    image = _read(path, cv2.IMREAD_UNCHANGED)
+    image = _read(path, colour=False)
     if image.ndim == 3:
         # Some tools save label maps as 3 identical channels; anything else is not a label map.
         if not (
