@@ -9,7 +9,9 @@ folder of a resumable run, see ``sgcli.store.ragged``.)
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -31,35 +33,74 @@ def temporary_path(path: Path) -> Path:
 
 
 @contextmanager
-def atomic_h5(path: Path) -> Iterator[h5py.File]:
-    """Open ``<path>.tmp`` for writing; rename it to ``path`` on success.
+def atomic_h5(path: Path, disk_bytes: int | None = None) -> Iterator[h5py.File]:
+    """Write the HDF5 file ``path`` through ``<path>.tmp`` and a rename.
+
+    HDF5 meets a full disk badly: a failed write poisons the open file, its close raises again
+    and freeing its objects can crash the interpreter. So by default the file is built in
+    memory (HDF5's core driver, no backing store) and its image written with plain file I/O,
+    where a full disk is one ``OSError``. A file too large for memory (a joined cache, the
+    episodes of a long run) passes ``disk_bytes``, a generous estimate of its size: HDF5
+    writes it on disk after a check that this much space is free.
 
     Raises:
-        SgcliError: the folder cannot be created or written.
+        SgcliError: the folder cannot be created or written, or the disk is (or fills) full.
     """
     path = Path(path)
     tmp = temporary_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle = h5py.File(tmp, "w")
+        if disk_bytes is None:
+            handle = h5py.File(tmp, "w", driver="core", backing_store=False)
+        else:
+            _check_free_space(path, disk_bytes)
+            handle = h5py.File(tmp, "w")
     except OSError as exc:
         raise SgcliError(
             f"{path.parent}: cannot write the cache here ({exc}); pass a writable --cache"
         ) from None
     try:
         yield handle
-        handle.close()
+        if disk_bytes is None:
+            handle.flush()
+            image = handle.id.get_file_image()
+            handle.close()
+            with open(tmp, "wb") as stream:
+                stream.write(image)
+        else:
+            handle.close()
         os.replace(tmp, path)
-    except OSError as exc:  # a full disk, a lost mount: one line, not HDF5's chained errors
+    except (OSError, RuntimeError) as exc:  # a full disk, a lost mount: one line, not HDF5's chained errors
         _close_quietly(handle)
         tmp.unlink(missing_ok=True)
-        raise SgcliError(
-            f"{path}: cannot write it ({' '.join(str(exc).split())[:160]}); free disk space or pass another --cache"
-        ) from None
+        raise SgcliError(f"{path}: cannot write it ({_reason(exc)}); {_fix(exc)}") from None
     except BaseException:
         _close_quietly(handle)
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC or "errno = 28" in str(exc):
+        return "no space left on the device"
+    return " ".join(str(exc).split())[:160]
+
+
+def _fix(exc: BaseException) -> str:
+    if _reason(exc) == "no space left on the device":
+        return "free disk space and rerun, or pass another --cache"
+    return "check the folder and its disk, or pass another --cache"
+
+
+def _check_free_space(path: Path, needed: int) -> None:
+    """Refuse, before HDF5 writes anything, a file that would not fit on its disk."""
+    needed = int(needed) + 2**20  # HDF5's own metadata and a margin
+    free = shutil.disk_usage(path.parent).free
+    if free < needed:
+        raise SgcliError(
+            f"{path}: needs about {needed / 2**20:.1f} MiB, {free / 2**20:.1f} MiB free on its disk; "
+            "free disk space and rerun, or pass another --cache"
+        )
 
 
 def _close_quietly(handle: h5py.File) -> None:

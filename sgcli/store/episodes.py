@@ -59,7 +59,8 @@ def write_episode_chunks(
     The datasets hold what one ``EpisodeResults`` of all the episodes would give; only
     ``above/rows``, whose length is known at the end, is stored in resizable HDF5 chunks.
     """
-    with atomic_h5(path) as f:
+    # on disk (a long run's episodes do not fit in memory); about 64 bytes a name, 16 a ranked row
+    with atomic_h5(path, disk_bytes=n * (64 * (shots + 2) + 16 * top_k)) as f:
         query = f.create_dataset("query", (n,), dtype=TEXT)
         class_id = f.create_dataset("class_id", (n,), np.int32)
         support_keys = f.create_dataset("support_keys", (n, shots), dtype=TEXT)

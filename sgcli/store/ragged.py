@@ -372,7 +372,9 @@ class RaggedWriter:
             )
         sources = [h5py.File(c, "r") for c in self._chunks]
         try:
-            with atomic_h5(self.path) as out:
+            # chunks are copied as they are (compressed): the joined file is about their sum
+            joined_bytes = sum(c.stat().st_size for c in self._chunks)
+            with atomic_h5(self.path, disk_bytes=int(1.1 * joined_bytes)) as out:
                 for key, value in {**self.attrs, **(extra_attrs or {})}.items():
                     out.attrs[key] = value
                 out.attrs["complete"] = True

@@ -1,0 +1,69 @@
+"""A disk that fills during ``propose`` (issue 14): one line and exit 2, never HDF5's chained
+tracebacks or a crashed interpreter, no ``.tmp`` left behind; after space is freed the run
+resumes and writes the file an undisturbed run writes.
+
+The full disk is a small tmpfs mounted over a folder, which needs root; elsewhere it is skipped.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+CANDIDATES = "graspnet-kinect/candidates-classic.h5"
+
+
+def sgcli(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sgcli", "--quiet", *map(str, args)], capture_output=True, text=True)
+
+
+def mount_tmpfs(folder: Path, size: str, remount: bool = False) -> bool:
+    options = f"remount,size={size}" if remount else f"size={size}"
+    return subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True).returncode == 0
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    folder = tmp_path / "small-disk"
+    folder.mkdir()
+    if not mount_tmpfs(folder, "48k"):
+        pytest.skip("mounting a tmpfs needs root")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=False)
+
+
+def one_clean_line(result: subprocess.CompletedProcess, needle: str) -> None:
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr and "Exception ignored" not in result.stderr, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], result.stderr
+
+
+def test_a_full_disk_is_one_line_and_the_run_resumes_once_space_is_free(tmp_path, small_disk):
+    root = tmp_path / "ds"
+    made = sgcli("synth", root, "--scenes", 2, "--frames", 2, "--classes", 8, "--size", "96x72", "--seed", 3)
+    assert made.returncode == 0, made.stderr
+    reference = sgcli("propose", "graspnet", "--root", root, "--cache", tmp_path / "ref")
+    assert reference.returncode == 0, reference.stderr
+
+    # the first chunk does not fit: plain file I/O meets the full disk
+    one_clean_line(sgcli("propose", "graspnet", "--root", root, "--cache", small_disk), "no space left on the device")
+    assert not list(small_disk.rglob("*.tmp"))
+    assert not (small_disk / CANDIDATES).exists()
+
+    # the chunks fit, the joined file would not: refused before HDF5 writes it
+    assert mount_tmpfs(small_disk, "200k", remount=True)
+    one_clean_line(sgcli("propose", "graspnet", "--root", root, "--cache", small_disk), "MiB free on its disk")
+    assert not list(small_disk.rglob("*.tmp"))
+    assert not (small_disk / CANDIDATES).exists()
+
+    assert mount_tmpfs(small_disk, "16m", remount=True)
+    resumed = sgcli("propose", "graspnet", "--root", root, "--cache", small_disk)
+    assert resumed.returncode == 0, resumed.stderr
+    assert (small_disk / CANDIDATES).read_bytes() == (tmp_path / "ref" / CANDIDATES).read_bytes()
+    assert not list(small_disk.rglob("*.partial"))
