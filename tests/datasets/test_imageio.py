@@ -118,3 +118,20 @@ def test_a_sixteen_bit_colour_label_is_refused_not_cut_to_eight_bits(tmp_path):
     with pytest.raises(DataError, match="16-bit colour png; save labels"):
         read_label(path)
     assert read_rgb(path).dtype == np.uint8  # a picture keeps OpenCV's high byte
+
+
+def test_a_jpeg_picture_is_turned_by_its_exif_orientation_as_opencv_turns_it(tmp_path):
+    """Support pictures from a phone: the EXIF orientation applies to colour reads (IMREAD_COLOR)."""
+    from PIL import Image
+
+    image = np.zeros((30, 50, 3), np.uint8)
+    image[:10, :20] = (255, 0, 0)
+    image[10:, 20:] = (0, 200, 50)
+    picture = Image.fromarray(image)
+    exif = picture.getexif()
+    exif[0x0112] = 6  # rotated 90 degrees clockwise
+    path = tmp_path / "phone.jpg"
+    picture.save(path, exif=exif, quality=95)
+    ours = read_rgb(path)
+    assert ours.shape == (50, 30, 3)
+    np.testing.assert_array_equal(ours, cv2.imread(str(path))[..., ::-1])
