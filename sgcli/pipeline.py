@@ -28,7 +28,7 @@ import numpy as np
 
 from sgcli.errors import ConfigError, DataError, check_number
 from sgcli.fewshot.crops import CropConfig, masked_crops
-from sgcli.fewshot.ranking import HUBNESS, prototype, rank
+from sgcli.fewshot.ranking import check_hubness, prototype, rank
 from sgcli.fewshot.registry import build_embedder
 from sgcli.geometry.camera import (
     Plane,
@@ -202,8 +202,7 @@ class Pipeline:
         if not finger_depth >= 0:
             raise ConfigError(f"--finger-depth must be >= 0 metres, got {finger_depth}")
         check_number("--threshold", threshold, minimum=-1, maximum=1)  # a cosine similarity
-        if hubness not in HUBNESS:
-            raise ConfigError(f"--hubness {hubness!r}: use one of {', '.join(HUBNESS)}")
+        check_hubness(hubness)
         self.segmentator = build_segmentator(segmentator, None, device=device, **(segmentator_options or {}))
         self.embedder = build_embedder(embedder, device=device, **(embedder_options or {}))
         self.predictor = GraspPredictor(heads, device, seed) if heads is not None else None

@@ -14,17 +14,16 @@ from sgcli.cli.options import (
     DebugOpt,
     DeviceOpt,
     EmbedderOpt,
+    HubnessOpt,
     JsonOpt,
     QuietOpt,
     SamModelOpt,
     SegmentatorOpt,
     SupportsDirOpt,
-    choice,
 )
 from sgcli.datasets.camera import read_depth, read_intrinsics
 from sgcli.datasets.imageio import check_image_suffix, read_rgb
 from sgcli.errors import SgcliError
-from sgcli.fewshot.ranking import HUBNESS
 from sgcli.store.atomic import atomic_write_text, check_writable
 
 #: exit code when the target is not in the scene (multi-instance threshold)
@@ -41,7 +40,7 @@ def grasp(
     embedder: EmbedderOpt = "handcrafted",
     heads: Annotated[Path | None, typer.Option(help="Heads checkpoint (without: the mask's minor axis).")] = None,
     threshold: Annotated[float | None, typer.Option(help="Similarity below which the target is 'not found' (exit 3).")] = None,
-    hubness: Annotated[choice(HUBNESS), typer.Option(help="Hubness reduction of the ranking: none (the paper's cosine), centre or csls.")] = "none",
+    hubness: HubnessOpt = "none",
     max_opening: Annotated[float, typer.Option(help="Gripper stroke in metres: wider grasps are passed over for the next-best (none fits: exit 3).")] = 0.08,
     finger_depth: Annotated[float, typer.Option(help="Metres the fingertips may reach below the object's top; grasp depth = min(height / 2, this).")] = 0.03,
     sam_checkpoint: Annotated[Path | None, typer.Option(help="SAM checkpoint for --segmentator sam.")] = None,

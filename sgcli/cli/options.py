@@ -25,6 +25,7 @@ from sgcli.cli._console import state
 from sgcli.datasets.graspnet import CAMERAS
 from sgcli.datasets.ocid import GRASP_ASSIGNMENTS
 from sgcli.datasets.registry import DATASETS
+from sgcli.fewshot.ranking import HUBNESS
 from sgcli.fewshot.registry import EMBEDDERS
 from sgcli.segment.registry import SAM_ENCODER_AUTOCAST, SAM_MODELS, SEGMENTATORS
 from sgcli.structures.episodes import SUPPORT_MODES
@@ -83,6 +84,10 @@ EmbedderOpt = Annotated[
 SupportModeOpt = Annotated[
     SupportMode | None,
     typer.Option(help="Support mode (default: the split's).", show_default=False),
+]
+HubnessOpt = Annotated[
+    choice(HUBNESS),
+    typer.Option(help="Hubness reduction of the ranking: none (the paper's cosine), centre or csls (docs/score.md)."),
 ]
 SamModelOpt = Annotated[SamModel, typer.Option(help="SAM's model size (its checkpoint's).")]
 FinetuneStepsOpt = Annotated[

@@ -18,19 +18,18 @@ from sgcli.cli.options import (
     DeviceOpt,
     EmbedderOpt,
     GraspAssignmentOpt,
+    HubnessOpt,
     QuietOpt,
     RootOpt,
     SegmentatorOpt,
     SplitFileOpt,
     SupportModeOpt,
-    choice,
     refuse_foreign_options,
 )
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import CropConfig
 from sgcli.fewshot.finetune import FinetuneConfig
-from sgcli.fewshot.ranking import HUBNESS
 from sgcli.fewshot.registry import build_embedder
 from sgcli.stages.score import ScoreRequest, run_calibration, run_score
 
@@ -55,7 +54,7 @@ def score(
     min_area: Annotated[float | None, typer.Option(help="Fraction of the frame a query class and support must cover.")] = None,
     multi_instance: Annotated[bool, typer.Option(help="Keep every candidate above --threshold; 'absent' when none.")] = False,
     threshold: Annotated[float | None, typer.Option(help="Cosine similarity threshold of --multi-instance.")] = None,
-    hubness: Annotated[choice(HUBNESS), typer.Option(help="Hubness reduction of the ranking: none (the paper's cosine), centre or csls (docs/score.md).")] = "none",
+    hubness: HubnessOpt = "none",
     calibrate: Annotated[bool, typer.Option(help="Pick --threshold on this (validation) split and print its precision/recall.")] = False,
     checkpoint: Annotated[Path | None, typer.Option(help="PMF best.pth or DINO backbone .pth.", rich_help_panel=MODEL)] = None,
     arch: Annotated[str | None, typer.Option(help="ViT arch (default: read from the checkpoint).", rich_help_panel=MODEL)] = None,

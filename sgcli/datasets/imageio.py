@@ -49,10 +49,6 @@ def decode_image(path: Path, colour: bool) -> np.ndarray | None:
                     grey = np.asarray(image).astype(np.uint32) >> 8
                     return np.repeat(grey.astype(np.uint8)[..., None], 3, axis=2)
                 return np.asarray(image.convert("RGB"))
-            if _png_colour_sixteen_bit(path):
-                raise DataError(
-                    f"{path}: 16-bit colour png; save labels, masks and depth as single-channel pngs"
-                )
             if image.mode in ("I;16", "I;16B", "I;16L"):
                 return np.asarray(image).astype(np.uint16)
             if image.mode == "I":  # 32-bit grey (some writers' 16-bit files): keep what fits in 16 bits
@@ -61,6 +57,11 @@ def decode_image(path: Path, colour: bool) -> np.ndarray | None:
             if image.mode in ("1", "L"):
                 return np.asarray(image.convert("L"))
             if image.mode in ("RGB", "RGBA"):
+                # only a colour png can hold 16-bit samples: its header is read for those alone
+                if image.format == "PNG" and _png_colour_sixteen_bit(path):
+                    raise DataError(
+                        f"{path}: 16-bit colour png; save labels, masks and depth as single-channel pngs"
+                    )
                 return np.asarray(image)
             has_alpha = image.mode in ("LA", "PA", "La") or "transparency" in image.info
             return np.asarray(image.convert("RGBA" if has_alpha else "RGB"))

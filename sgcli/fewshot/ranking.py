@@ -46,6 +46,12 @@ CSLS_K = 5
 HUBNESS = ("none", "centre", "csls")
 
 
+def check_hubness(hubness: str) -> None:
+    """Refuse a hubness mode that is not one of :data:`HUBNESS`."""
+    if hubness not in HUBNESS:
+        raise ConfigError(f"--hubness {hubness!r}: use one of {', '.join(HUBNESS)}")
+
+
 def prototype(support_features: np.ndarray) -> np.ndarray:
     """(k, D) raw support features -> (D,) unit prototype: their mean, normalised (PMF)."""
     mean = np.asarray(support_features, np.float32).mean(axis=0)
@@ -74,8 +80,7 @@ class Ranking:
 
 def similarities(candidates: np.ndarray, proto: np.ndarray, hubness: str = "none") -> np.ndarray:
     """(n,) scores of a query's (n, D) unit candidate features against a (D,) prototype."""
-    if hubness not in HUBNESS:
-        raise ConfigError(f"hubness {hubness!r}: use one of {', '.join(HUBNESS)}")
+    check_hubness(hubness)
     feats = np.asarray(candidates, np.float32)
     proto = np.asarray(proto, np.float32)
     n = len(feats)

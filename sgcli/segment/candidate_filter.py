@@ -128,7 +128,7 @@ def flat_objects(
         if len(points) == 0:
             continue
         high = float(np.mean(plane.height(points) >= config.flat_height_m))
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
         largest = stats[1:, cv2.CC_STAT_AREA].max() if n > 1 else 0
         out[j] = high >= config.flat_above and largest >= config.flat_coherent * mask.sum()
     return out
@@ -150,7 +150,8 @@ def filter_candidates(
         return FilterResult(np.arange(n), -1, None)
     areas = proposals.areas
     plane_index = int(np.argmax(areas))  # first of equals: deterministic
-    plane = fill_plane(rle_utils.decode_one(proposals.rles[plane_index]), config.plane_fill)
+    region = rle_utils.decode_one(proposals.rles[plane_index])  # the plane as SAM gave it
+    plane = fill_plane(region, config.plane_fill)
     plane_rle = rle_utils.encode(plane)[0]
     inside = rle_utils.intersection_area(proposals.rles, plane_rle)
     image_area = proposals.height * proposals.width
@@ -165,6 +166,5 @@ def filter_candidates(
             kept = rle_utils.encode(rle_utils.decode([proposals.rles[i] for i in np.flatnonzero(ok)]).any(axis=0))[0]
             covered = rle_utils.intersection_area([proposals.rles[i] for i in small], kept)
             small = small[covered <= config.flat_overlap * areas[small]]
-        region = rle_utils.decode_one(proposals.rles[plane_index])
         ok[small[flat_objects(proposals, small, region, depth, intrinsics, config)]] = True
     return FilterResult(np.flatnonzero(ok), plane_index, plane_rle)

@@ -51,6 +51,7 @@ official decoder at several batch sizes, group sizes and thread counts).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -142,8 +143,7 @@ def decode_prompts(
         for i in range(decoder.num_mask_tokens)
     ]  # for all B prompts, as the official code: (B, C) products, cheap
     hyper_in = torch.stack(hyper_in_list, dim=1)
-    every = len(rows) == batch  # then rows is 0..B-1
-    if not every:
+    if len(rows) < batch:  # else rows is 0..B-1
         hyper_in = hyper_in[upscaled_rows]
     masks = []
     # the upscaling's largest tensor is (C/8, 4h, 4w) float32 per prompt
@@ -166,20 +166,12 @@ def _groups(count: int, chunk_bytes: int | None, bytes_per_item: int) -> list[sl
 def _rows_of(src: list[torch.Tensor], groups: list[slice], rows: list[int]) -> torch.Tensor:
     """The image tokens (K, HW, C) of the prompts ``rows`` from the groups' tensors: a
     view where they are consecutive prompts of one group, a copy otherwise."""
-    for group, group_src in zip(groups, src):
-        if group.start <= rows[0] < group.stop:
-            first = rows[0] - group.start
-            if rows == list(range(rows[0], rows[0] + len(rows))) and first + len(rows) <= len(group_src):
-                return group_src[first : first + len(rows)]
-            break
     starts = [group.start for group in groups]
-    by_row = [(j, row - starts[j]) for row in rows for j in [_group_of(starts, row)]]
+    by_row = [(j, row - starts[j]) for row in rows for j in [bisect.bisect_right(starts, row) - 1]]
+    (j, first), last = by_row[0], by_row[-1]
+    if rows == list(range(rows[0], rows[0] + len(rows))) and last[0] == j:
+        return src[j][first : first + len(rows)]
     return torch.stack([src[j][i] for j, i in by_row])
-
-
-def _group_of(starts: list[int], row: int) -> int:
-    """The index of the group (by its first row, ascending) that holds ``row``."""
-    return max(j for j, start in enumerate(starts) if start <= row)
 
 
 def _masks(decoder: MaskDecoder, src: torch.Tensor, hyper_in: torch.Tensor, h: int, w: int) -> torch.Tensor:

@@ -28,7 +28,7 @@ from sgcli.fewshot.base import Embedder, l2_normalise
 from sgcli.fewshot.calibrate import Calibration, best_similarity, calibrate
 from sgcli.fewshot.crops import CropConfig, masked_crops
 from sgcli.fewshot.finetune import FinetuneConfig
-from sgcli.fewshot.ranking import HUBNESS, TOP_K, prototype, rank
+from sgcli.fewshot.ranking import TOP_K, check_hubness, prototype, rank
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
 from sgcli.store.episodes import episodes_frames, frames_sources, write_episode_chunks
@@ -70,8 +70,7 @@ class ScoreRequest:
         check_number("--min-area", self.min_area, minimum=0, below=1)
         check_number("--threshold", self.threshold, minimum=-1, maximum=1)  # a cosine similarity
         check_number("--crop-margin", self.crop_config.margin, minimum=0)
-        if self.hubness not in HUBNESS:
-            raise ConfigError(f"--hubness {self.hubness!r}: use one of {', '.join(HUBNESS)}")
+        check_hubness(self.hubness)
         check_number("--finetune-steps", self.finetune.steps, minimum=0, integer=True)
         check_number("chunk_size", self.chunk_size, minimum=1, integer=True)
         if self.finetune.steps:

@@ -73,23 +73,19 @@ def atomic_h5(path: Path, disk_bytes: int | None = None) -> Iterator[h5py.File]:
     except (OSError, RuntimeError) as exc:  # a full disk, a lost mount: one line, not HDF5's chained errors
         _close_quietly(handle)
         tmp.unlink(missing_ok=True)
-        raise SgcliError(f"{path}: cannot write it ({_reason(exc)}); {_fix(exc)}") from None
+        reason, fix = _write_failure(exc)
+        raise SgcliError(f"{path}: cannot write it ({reason}); {fix}") from None
     except BaseException:
         _close_quietly(handle)
         tmp.unlink(missing_ok=True)
         raise
 
 
-def _reason(exc: BaseException) -> str:
+def _write_failure(exc: BaseException) -> tuple[str, str]:
+    """Why a write failed and what to do, for the one line."""
     if isinstance(exc, OSError) and exc.errno == errno.ENOSPC or "errno = 28" in str(exc):
-        return "no space left on the device"
-    return " ".join(str(exc).split())[:160]
-
-
-def _fix(exc: BaseException) -> str:
-    if _reason(exc) == "no space left on the device":
-        return "free disk space and rerun, or pass another --cache"
-    return "check the folder and its disk, or pass another --cache"
+        return "no space left on the device", "free disk space and rerun, or pass another --cache"
+    return " ".join(str(exc).split())[:160], "check the folder and its disk, or pass another --cache"
 
 
 def _check_free_space(path: Path, needed: int) -> None:

@@ -91,8 +91,6 @@ def write_episode_chunks(
             done, above = rows.stop, above + len(new_rows)
         if done != n:
             raise ValueError(f"{path}: {done} episodes written, {n} announced")
-        if n == 0:
-            above_start[0] = 0
         for key, value in attrs().items():
             f.attrs[key] = value
         f.attrs["schema"] = SCHEMA

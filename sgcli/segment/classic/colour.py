@@ -115,8 +115,9 @@ def colour_candidates(c: ClassicConfig, rgb: np.ndarray) -> list[Candidate]:
         regions.append((score, fill_holes(largest_blob(mask)), inside))
     if c.group_faces:
         unions = face_unions(c, [r for r in regions if r[2]])
-        big_first = [r for r in regions if r[1].sum() >= c.budget_region * total]
-        rest = [r for r in regions if r[1].sum() < c.budget_region * total]
+        big = [r[1].sum() >= c.budget_region * total for r in regions]
+        big_first = [r for r, b in zip(regions, big) if b]
+        rest = [r for r, b in zip(regions, big) if not b]
         regions = sorted(big_first + unions, key=lambda r: (not r[2], -r[0])) + rest
     for score, mask, _ in regions:
         full = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
