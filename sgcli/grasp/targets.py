@@ -195,6 +195,11 @@ class TargetMaps(NamedTuple):
     labelled: np.ndarray  # 1 where any drawn grasp's patch lies (the ``labelled`` loss region)
 
 
+def item_index(name: str) -> int:
+    """Where a map sits in a training item, ``(inputs, *TargetMaps)``: ``item_index("angle")`` is 2."""
+    return 1 + TargetMaps._fields.index(name)
+
+
 def grasp_targets(
     rects: np.ndarray,
     scores: np.ndarray,

@@ -34,7 +34,14 @@ from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.heads import HEADS, get_preset, scheduled_lr
-from sgcli.grasp.targets import TargetRules, WorkGrid, grasp_targets, grasp_widths, head_inputs
+from sgcli.grasp.targets import (
+    TargetRules,
+    WorkGrid,
+    grasp_targets,
+    grasp_widths,
+    head_inputs,
+    item_index,
+)
 from sgcli.grasp.validation import head_figures, score_of
 from sgcli.store.candidates import CandidateStore
 from sgcli.structures.frame import FrameSource
@@ -313,7 +320,6 @@ def train_heads(
         losses_fn[head] = nn.CrossEntropyLoss(
             weight=None if w is None else w.to(torch_device), reduction="none" if masked else "mean"
         )
-    target_index = {"quality": 1, "angle": 2, "width": 3}
     generator = torch.Generator().manual_seed(seed)
     first_epoch = min((checkpoint.epochs.get(h, 0) for h in heads), default=epochs)
     for epoch in range(first_epoch, epochs):
@@ -332,11 +338,12 @@ def train_heads(
         for step, batch in enumerate(loader):
             inputs = batch[0].to(torch_device)
             # the masked loss regions: the target's patches (graspable) or every drawn one's (labelled)
-            region = (batch[4 if loss_region == "labelled" else 1] > 0).to(torch_device)
+            region_map = "labelled" if loss_region == "labelled" else "quality"
+            region = (batch[item_index(region_map)] > 0).to(torch_device)
             count += len(inputs)
             for head in active:
                 optims[head].zero_grad()
-                loss = losses_fn[head](nets[head](inputs), batch[target_index[head]].to(torch_device))
+                loss = losses_fn[head](nets[head](inputs), batch[item_index(head)].to(torch_device))
                 if loss.dim():  # a masked loss region: the mean over its pixels
                     loss = (loss * region).sum() / region.sum().clamp(min=1)
                 loss.backward()

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from sgcli.grasp.decode import PEAK_FRACTION, softmax
+from sgcli.grasp.targets import item_index
 
 FLAT_SPREAD = 1e-4
 
@@ -41,11 +42,11 @@ def _logits(net: torch.nn.Module, inputs: torch.Tensor, device) -> np.ndarray:
 def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, str | None]:
     """Figures of ``head`` on held-out items ``(inputs, quality, angle, width)`` (tensors), and the
     collapse reason (None when the head follows its input)."""
-    target_index = {"quality": 1, "angle": 2, "width": 3}[head]
+    target_index = item_index(head)
     hits, inter, union, spreads, correct, total, near = 0, 0, 0, [], 0, 0, 0
     predicted, wanted = set(), set()
     for item in items:
-        inputs, graspable = item[0], item[1].numpy() > 0
+        inputs, graspable = item[0], item[item_index("quality")].numpy() > 0
         target = item[target_index].numpy()
         logits = _logits(net, inputs, device)
         if head == "quality":

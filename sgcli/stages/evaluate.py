@@ -79,6 +79,8 @@ class EvaluateRequest:
     miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
     # pairs the enumeration skipped for a grasp-less instance: COCO misses (GSMR-CNN) or left out
     skipped_pairs: str = "miss"
+    #: the checkpoint ``heads`` names, read once when the request is checked
+    heads_checkpoint: HeadsCheckpoint | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for k in self.shots:
@@ -88,6 +90,7 @@ class EvaluateRequest:
             check_writable(self.out, "--out")
         if self.heads is not None:
             heads = HeadsCheckpoint.load(self.heads)
+            object.__setattr__(self, "heads_checkpoint", heads)  # frozen: set once, here
             if heads.dataset and heads.dataset != self.dataset.name:
                 raise ConfigError(
                     f"{self.heads}: heads trained on {heads.dataset}, not {self.dataset.name}; pass heads "
@@ -320,7 +323,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
             request.evaluation_key(fold, k)
     if request.skipped_pairs not in SKIPPED_PAIRS:
         raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
-    heads = HeadsCheckpoint.load(request.heads) if request.heads is not None else None
+    heads = request.heads_checkpoint
     runs = []
     keys = sorted({r.key for fold in request.folds for r in dataset.frame_refs(request.split, fold)})
     with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
