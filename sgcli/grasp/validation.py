@@ -7,8 +7,12 @@ augmentation):
 - ``quality``: ``peak_on_target``, the share of samples whose decoded peak
   (the pixels at or above 95 % of the foreground probability's maximum, as the
   decoder takes them) is centred on a graspable target pixel; ``iou``, the IoU
-  of argmax-graspable pixels with the target's; ``spread``, the mean standard
-  deviation of the foreground probability over the frame;
+  of argmax-graspable pixels with the target's; ``iou_top``, the IoU of as
+  many highest-probability pixels as the target has graspable ones (no
+  threshold: ``iou`` stays 0 while the probabilities, weighed against a
+  background of over 99 % of the frame, never pass 0.5, however well they
+  rank the pixels); ``spread``, the mean standard deviation of the foreground
+  probability over the frame;
 - ``angle`` and ``width``: ``accuracy``, the share of graspable target pixels
   whose argmax class is the target's (width: among the non-background classes,
   as the decoder reads it); ``angle`` also ``within_30``, the share whose bin
@@ -44,6 +48,7 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
     collapse reason (None when the head follows its input)."""
     target_index = item_index(head)
     hits, inter, union, spreads, correct, total, near = 0, 0, 0, [], 0, 0, 0
+    inter_top, union_top = 0, 0
     predicted, wanted = set(), set()
     for item in items:
         inputs, graspable = item[0], item[item_index("quality")].numpy() > 0
@@ -59,6 +64,13 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
             fg = logits.argmax(axis=0) == 1
             inter += int((fg & graspable).sum())
             union += int((fg | graspable).sum())
+            size = int(graspable.sum())
+            if size:
+                top = np.zeros(p.size, dtype=bool)
+                top[np.argpartition(p.ravel(), -size)[-size:]] = True
+                top = top.reshape(p.shape)
+                inter_top += int((top & graspable).sum())
+                union_top += int((top | graspable).sum())
             continue
         if head == "width":
             logits = logits.copy()
@@ -75,7 +87,12 @@ def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, 
     n = max(len(items), 1)
     if head == "quality":
         spread = float(np.mean(spreads)) if spreads else 0.0
-        figures = {"peak_on_target": hits / n, "iou": inter / union if union else 0.0, "spread": spread}
+        figures = {
+            "peak_on_target": hits / n,
+            "iou": inter / union if union else 0.0,
+            "iou_top": inter_top / union_top if union_top else 0.0,
+            "spread": spread,
+        }
         flat = spreads and max(spreads) < FLAT_SPREAD
         return figures, "foreground probability flat over every frame" if flat else None
     figures = {"accuracy": correct / total if total else 0.0}

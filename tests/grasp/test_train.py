@@ -121,6 +121,36 @@ class ConstantHead(torch.nn.Module):
         return self.bias.view(1, -1, 1, 1).expand(n, -1, h, w)
 
 
+class HeatmapRankingHead(torch.nn.Module):
+    """A quality head whose foreground logit is the heatmap channel, shifted so that its
+    probability stays under 0.5 everywhere: it ranks the pixels and never wins the argmax."""
+
+    def forward(self, x):
+        heat = x[:, -1:]
+        return torch.cat([torch.full_like(heat, 2.0), heat], dim=1)
+
+
+def test_quality_iou_top_ranks_without_a_threshold():
+    from sgcli.grasp.validation import head_figures
+
+    rng = np.random.default_rng(0)
+    items = []
+    for _ in range(3):
+        graspable = np.zeros((24, 32), np.int64)
+        y, x = rng.integers(2, 14), rng.integers(2, 20)
+        graspable[y : y + 6, x : x + 9] = 1
+        inputs = torch.from_numpy(np.stack([rng.normal(size=graspable.shape), graspable]).astype(np.float32))
+        zeros = torch.zeros(graspable.shape, dtype=torch.int64)
+        items.append((inputs, torch.from_numpy(graspable), zeros, zeros, zeros))
+    figures, reason = head_figures(HeatmapRankingHead(), "quality", items, torch.device("cpu"))
+    assert figures["iou"] == 0.0 and figures["iou_top"] == 1.0 and figures["peak_on_target"] == 1.0
+    assert reason is None
+    # a head ranking the pixels the other way round
+    inverted = [(torch.stack([i[0][0], 1 - i[0][1]]), *i[1:]) for i in items]
+    figures, _ = head_figures(HeatmapRankingHead(), "quality", inverted, torch.device("cpu"))
+    assert figures["iou_top"] == 0.0
+
+
 def test_collapse_detector_fires_on_a_constant_head_not_on_trained_ones(trained):
     dataset, cache, paths, out, checkpoint, _, samples = trained
     from sgcli.grasp.train import HeadsData
