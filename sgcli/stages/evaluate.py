@@ -38,7 +38,7 @@ from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
 from sgcli.grasp.predict import GraspPredictor
-from sgcli.metrics.coco import CocoCollector, coco_metrics
+from sgcli.metrics.coco import CocoCollector
 from sgcli.metrics.grasping import GraspAccumulator, grasp_hits, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator
 from sgcli.report.tables import markdown_report, mean_over_folds, run_name
@@ -261,7 +261,8 @@ def evaluate_run(
             masks = [frame.instance_mask(j) for j, c in frame.instance_classes.items() if c == class_id]
             coco.add_missed(query, class_id, masks)
     gt_path, dt_path = coco.write(coco_folder)
-    ap = coco_metrics(gt_path, dt_path)
+    ap = coco.metrics()  # chunk by chunk: what coco_metrics gives on the files, in flat memory
+    coco.close()
     fold = int(results.attrs.get("fold", -1))
     if miou_classes not in MIOU_CLASSES:
         raise ValueError(f"miou_classes must be one of {MIOU_CLASSES}, got {miou_classes!r}")

@@ -67,3 +67,24 @@ def test_a_full_disk_is_one_line_and_the_run_resumes_once_space_is_free(tmp_path
     assert resumed.returncode == 0, resumed.stderr
     assert (small_disk / CANDIDATES).read_bytes() == (tmp_path / "ref" / CANDIDATES).read_bytes()
     assert not list(small_disk.rglob("*.partial"))
+
+
+def test_a_full_temporary_disk_during_evaluate_is_one_clear_error(small_disk, monkeypatch):
+    # evaluate's COCO parts wait in unlinked temporary files: a full TMPDIR is an SgcliError
+    # naming it (one line and exit 2 at the CLI), and nothing is left on that disk.
+    import numpy as np
+
+    from sgcli.errors import SgcliError
+    from sgcli.metrics.coco import CocoCollector
+
+    monkeypatch.setattr("tempfile.tempdir", str(small_disk))
+    collector = CocoCollector()
+    rng = np.random.default_rng(0)
+    try:
+        with pytest.raises(SgcliError, match="cannot hold the COCO files' parts.*TMPDIR"):
+            for i in range(2000):
+                mask = rng.random((120, 160)) > 0.5  # a noisy mask: a long RLE
+                collector.add(f"frame{i}", 1, [mask], None, 0.0)
+    finally:
+        collector.close()  # (an open file keeps the tmpfs busy)
+    assert not list(small_disk.iterdir())

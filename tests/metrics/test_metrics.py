@@ -72,14 +72,44 @@ def test_a_sem_fsgnet_patch_rule_is_the_compact_patch():
     assert patch_hit(np.array([104.0, 100.0, 0.0, 1.0, 1.0]), vertical)
     assert not patch_hit(None, gt) and not patch_hit(gt[0], np.zeros((0, 5)))
 
-def test_coco_matches_pycocotools_on_the_same_files(tmp_path):
-    rng = np.random.default_rng(0)
-    collector = CocoCollector({3: "mug", 4: "ball"})
-    for i in range(12):
-        gt_masks = [box(60, 80, 10 + i, 30 + i, 5, 25), box(60, 80, 35, 55, 40 + i, 70)]
+def fill_collector(collector: CocoCollector, n: int, seed: int = 0) -> CocoCollector:
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        gt_masks = [box(60, 80, 10 + i % 20, 30 + i % 20, 5, 25), box(60, 80, 35, 55, 40 + i % 9, 70)]
         shift = int(rng.integers(0, 12))
-        pred = box(60, 80, 10 + i + shift, 30 + i + shift, 5, 25) if i % 4 else None
+        pred = box(60, 80, 10 + i % 20 + shift, 30 + i % 20 + shift, 5, 25) if i % 4 else None
         collector.add(f"frame{i}", 3 if i % 2 else 4, gt_masks, None if pred is None else rle_utils.encode(pred)[0], float(rng.random()))
+        if i % 5 == 0:  # a skipped pair: ground truth, no detection
+            collector.add_missed(f"frame{i}", 5, [box(60, 80, 0, 20, 0, 20)])
+    return collector
+
+
+@pytest.mark.parametrize("chunk", [1, 4, 7, 1000])
+def test_chunked_coco_equals_one_pycocotools_run_on_the_written_files(tmp_path, chunk):
+    # Chunks of 1 hold images without any detection (loadRes refuses an empty list); every
+    # chunk size gives the numbers of one COCOeval over the whole files, bit for bit.
+    collector = fill_collector(CocoCollector({3: "mug", 4: "ball"}, chunk_images=chunk), 40)
+    gt_path, dt_path = collector.write(tmp_path)
+    assert collector.metrics() == coco_metrics(gt_path, dt_path)
+    # the files are what json.dumps writes, whole (ids numbered over the run, not the chunk)
+    gt = json.loads(gt_path.read_text())
+    assert json.dumps(gt) == gt_path.read_text() and gt == collector.ground_truth()
+    assert [a["id"] for a in gt["annotations"]] == list(range(1, len(gt["annotations"]) + 1))
+    assert [c["id"] for c in gt["categories"]] == [3, 4, 5]
+    assert json.dumps(json.loads(dt_path.read_text())) == dt_path.read_text()
+    collector.close()
+
+
+def test_chunked_coco_without_any_detection_is_zero(tmp_path):
+    collector = CocoCollector(chunk_images=2)
+    for i in range(3):
+        collector.add_missed(f"frame{i}", 1, [box(60, 80, 0, 20, 0, 20)])
+    gt_path, dt_path = collector.write(tmp_path)
+    assert collector.metrics() == coco_metrics(gt_path, dt_path) == {"AP": 0.0, "AP50": 0.0, "AR1": 0.0}
+
+
+def test_coco_matches_pycocotools_on_the_same_files(tmp_path):
+    collector = fill_collector(CocoCollector({3: "mug", 4: "ball"}), 12)
     gt_path, dt_path = collector.write(tmp_path)
     ours = coco_metrics(gt_path, dt_path)
     gt = COCO(str(gt_path))
