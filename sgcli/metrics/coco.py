@@ -7,12 +7,13 @@ mask, scored by the classifier's similarity. A pair the episodes skipped
 next to the results (``coco_gt.json``, ``coco_results.json``) so that anyone
 can rerun COCOeval on them; :func:`coco_metrics` is exactly that run.
 
-A run's memory does not grow with its COCO images (issue 16 item 5): pycocotools
+A run's memory grows little with its COCO images (issue 16 item 5): pycocotools
 loading a whole run holds about 16 KB per image (its indexes, every image x
 category IoU entry and per-image result), so :class:`CocoCollector` evaluates
 its images a chunk at a time with pycocotools' own ``COCOeval.evaluate`` and
 keeps of each per-image result only the four arrays ``accumulate`` reads, packed
-in one array (exact AP must keep every detection's score and matches); one
+in one array (exact AP must keep every detection's score and matches: about
+1.6 KB per image in all); one
 ``accumulate`` and ``summarize`` over them all gives the numbers a one-shot
 COCOeval of the written files gives (``evaluateImg`` looks at one image and
 one category, so the chunks change nothing; tested equal). The images,

@@ -261,7 +261,7 @@ def evaluate_run(
             masks = [frame.instance_mask(j) for j, c in frame.instance_classes.items() if c == class_id]
             coco.add_missed(query, class_id, masks)
     gt_path, dt_path = coco.write(coco_folder)
-    ap = coco.metrics()  # chunk by chunk: what coco_metrics gives on the files, in flat memory
+    ap = coco.metrics()  # chunk by chunk: what coco_metrics gives on the files, in less memory
     coco.close()
     fold = int(results.attrs.get("fold", -1))
     if miou_classes not in MIOU_CLASSES:
