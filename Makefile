@@ -19,6 +19,10 @@ DEMO_SIZE ?= 320x240
 DEMO_TRAIN_EPISODES ?= 200
 # 16 epochs: the angle head leaves chance after about 150 steps (23 a epoch here; docs/grasp.md)
 DEMO_EPOCHS ?= 16
+# flips (and a translated crop) instead of FSG-Net's +-5 degree rotation, the code's default: on
+# this data the angle head learns orientation with them (held-out within_30 0.62 against 0.43)
+# and the heads beat the mask-axis rule on both test splits (docs/grasp.md)
+DEMO_AUGMENT ?= flip
 # extra train-heads options (the defaults: FSG-Net's targets, the loss on the labelled pixels)
 DEMO_HEADS_OPTIONS ?=
 DEMO_HEADS := $(DEMO_DIR)/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt
@@ -81,7 +85,7 @@ demo: $(STAMP)
 	$(SGCLI) score graspnet $(DEMO) --split train --shots 1 --episodes $(DEMO_TRAIN_EPISODES)
 	$(SGCLI) score graspnet $(DEMO) --split 10i --fold all --shots 1,5 --episodes $(DEMO_EPISODES)
 	for s in similar novel; do $(SGCLI) score graspnet $(DEMO) --split $$s --shots 1,5 --episodes $(DEMO_EPISODES) || exit 1; done
-	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs $(DEMO_EPOCHS) $(DEMO_HEADS_OPTIONS)
+	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs $(DEMO_EPOCHS) --augment $(DEMO_AUGMENT) $(DEMO_HEADS_OPTIONS)
 	$(SGCLI) evaluate graspnet $(DEMO) --split 10i --fold all --shots 1,5
 	for s in similar novel; do \
 	  $(SGCLI) evaluate graspnet $(DEMO) --split $$s --shots 1,5 --heads $(DEMO_HEADS) || exit 1; \

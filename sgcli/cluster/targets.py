@@ -44,6 +44,7 @@ VARIABLES: dict[str, tuple[str | None, str]] = {
     "DEMO_SIZE": ("320x240", "image size of the demo's synthetic frames"),
     "DEMO_TRAIN_EPISODES": ("200", "episodes of the demo's train score run (the heads' data)"),
     "DEMO_EPOCHS": ("16", "train-heads --epochs of the demo"),
+    "DEMO_AUGMENT": ("flip", "train-heads --augment of the demo"),
     "DEMO_HEADS_OPTIONS": ("", "further train-heads options of the demo"),
     "GRASPNET_ROOT": (None, "the folder holding GraspNet-1B's scenes/ (see docs/reproduce.md)"),
     "OCID_ROOT": (None, "the folder holding OCID-grasp's data_split/"),
@@ -140,7 +141,7 @@ def _demo(v: Mapping[str, str], prefix: str = "") -> list[Step]:
         ("synth", [synth]),
         ("propose", [("propose", *d)]),
         ("score", score),
-        ("train-heads", [("train-heads", *d, "--preset", "cpu", "--epochs", v["DEMO_EPOCHS"], *v["DEMO_HEADS_OPTIONS"].split())]),
+        ("train-heads", [("train-heads", *d, "--preset", "cpu", "--epochs", v["DEMO_EPOCHS"], "--augment", v["DEMO_AUGMENT"], *v["DEMO_HEADS_OPTIONS"].split())]),
         ("evaluate", evaluate),
     ])  # fmt: skip
 

@@ -72,8 +72,8 @@ class BoxScenes:
 #: 30 epochs of 192 frames (480 steps): the angle head leaves its plateau after 150-250 steps
 #: (docs/grasp.md); 20 epochs of 96 frames left it turning wrongly on 2 of the 4 boxes
 EPOCHS = 30
-#: the demo's recipe (FSG-Net's targets and augmentation, the loss on the labelled pixels: with
-#: one object a frame, the same pixels as the graspable ones)
+#: the code's defaults (FSG-Net's targets and augmentation, the loss on the labelled pixels: with
+#: one object a frame, the same pixels as the graspable ones); the demo flips instead
 RECIPE = {"augmentation": "fsg", "loss_region": "labelled"}
 
 
