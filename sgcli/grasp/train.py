@@ -267,15 +267,19 @@ def train_heads(
             raise SgcliError(
                 f"{out}: a checkpoint of preset {checkpoint.preset.name!r} ({checkpoint.preset.upsample} upsampling) "
                 f"with {checkpoint.bins.width_unit} width bins ({checkpoint.bins.width_classes} classes); training "
-                f"{preset.name!r} would mix them: pass another --out or the same --preset and options"
+                f"{preset.name!r} would mix them: pass another --out or the same --preset and options, or delete it "
+                "to train afresh"
             )
         if checkpoint.epochs and (checkpoint.targets != rules.to_json() or checkpoint.augmentation != augmentation):
             raise SgcliError(
                 f"{out}: trained with targets {checkpoint.targets} and {checkpoint.augmentation!r} augmentation; "
-                "pass another --out or the same options"
+                "pass another --out or the same options, or delete it to train afresh (`make clean` for the demo)"
             )
         if checkpoint.dataset != dataset_name or checkpoint.heatmap != heatmap:
-            raise SgcliError(f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out")
+            raise SgcliError(
+                f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out, "
+                "or delete it to train afresh"
+            )
     else:
         checkpoint = HeadsCheckpoint(preset, bins, dataset_name, heatmap)
     if trained_on is not None:

@@ -97,7 +97,7 @@ class CocoCollector:
         self._evaluated: dict[int, dict[int, np.ndarray]] = {}
         self._n_areas = len(COCOeval(iouType="segm").params.areaRng)
         # the JSON of every image, annotation and detection, one per line, until ``write``; line
-        # buffered, so that a full disk meets the write of its line (and closing never fails)
+        # buffered, so that a full disk meets the write of its line
         self._parts = {
             k: tempfile.TemporaryFile("w+", buffering=1) for k in ("images", "annotations", "results")
         }
@@ -151,6 +151,7 @@ class CocoCollector:
         try:
             yield
         except OSError as exc:  # unlinked files: nothing is left behind
+            self.close()  # now: a failed line left in a buffer would fail again when collected
             raise SgcliError(
                 f"{tempfile.gettempdir()}: cannot hold the COCO files' parts ({exc.strerror or exc}); "
                 "free disk space there or point TMPDIR at another disk, and rerun"
@@ -225,9 +226,12 @@ class CocoCollector:
         return {"AP": float(stats[0]), "AP50": float(stats[1]), "AR1": float(stats[6])}
 
     def close(self) -> None:
-        """Remove the temporary files (after ``write``)."""
+        """Remove the temporary files (after ``write``, or after a failure)."""
         for handle in self._parts.values():
-            handle.close()
+            try:
+                handle.close()
+            except OSError:  # what a full disk left in its buffer: discarded with the file
+                pass
 
     def ground_truth(self) -> dict:
         """The ground-truth file's content (read back from the temporary files)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -146,3 +147,19 @@ def test_miou_over_the_fold_scores_an_absent_class_zero_as_pfenet():
     assert acc.miou(fold) == pytest.approx(pfenet_miou(episodes, fold)) == pytest.approx(0.5)
     assert acc.miou() == pytest.approx(0.75)  # --miou-classes seen: sgcli's earlier rule
     assert acc.absent((1, 2)) == [] and acc.miou((1, 2)) == acc.miou()
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_failed_part_write_is_one_error_and_closing_after_it_is_quiet():
+    # /dev/full fails every write: the short image line fails in add, stays in its buffer, and
+    # would fail again when the file is closed or collected; the collector closes its files at
+    # the failure and discards it
+    from sgcli.errors import SgcliError
+
+    collector = CocoCollector()
+    collector._parts["images"].close()
+    collector._parts["images"] = open("/dev/full", "w+", buffering=1)
+    with pytest.raises(SgcliError, match="cannot hold the COCO files' parts"):
+        collector.add("frame0", 1, [box(60, 80, 0, 20, 0, 20)], None, 0.0)
+    assert all(handle.closed for handle in collector._parts.values())
+    collector.close()  # again: nothing raised
