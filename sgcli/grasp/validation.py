@@ -46,12 +46,12 @@ def _logits(net: torch.nn.Module, inputs: torch.Tensor, device) -> np.ndarray:
 def head_figures(net: torch.nn.Module, head: str, items, device) -> tuple[dict, str | None]:
     """Figures of ``head`` on held-out items ``(inputs, quality, angle, width)`` (tensors), and the
     collapse reason (None when the head follows its input)."""
-    target_index = item_index(head)
+    target_index, graspable_index = item_index(head), item_index("quality")
     hits, inter, union, spreads, correct, total, near = 0, 0, 0, [], 0, 0, 0
     inter_top, union_top = 0, 0
     predicted, wanted = set(), set()
     for item in items:
-        inputs, graspable = item[0], item[item_index("quality")].numpy() > 0
+        inputs, graspable = item[0], item[graspable_index].numpy() > 0
         target = item[target_index].numpy()
         logits = _logits(net, inputs, device)
         if head == "quality":

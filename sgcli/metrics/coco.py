@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 from pycocotools.coco import COCO
-from pycocotools.cocoeval import COCOeval
+from pycocotools.cocoeval import COCOeval, Params
 
 from sgcli.errors import SgcliError
 from sgcli.store.atomic import atomic_text_lines
@@ -40,6 +40,8 @@ from sgcli.structures import rle as rle_utils
 #: COCO images evaluated at a time (their pycocotools objects are held only while evaluated)
 CHUNK_IMAGES = 1000
 _NO_DETECTION = {"AP": 0.0, "AP50": 0.0, "AR1": 0.0}
+#: COCOeval's area ranges (all, small, medium, large): the per-image results of an image
+_N_AREAS = len(Params(iouType="segm").areaRng)
 
 
 def _pack(entry: dict) -> np.ndarray:
@@ -95,7 +97,6 @@ class CocoCollector:
         self._results: list[dict] = []
         # per category, per (image id - 1) x area ranges + area range index: accumulate's arrays
         self._evaluated: dict[int, dict[int, np.ndarray]] = {}
-        self._n_areas = len(COCOeval(iouType="segm").params.areaRng)
         # the JSON of every image, annotation and detection, one per line, until ``write``; line
         # buffered, so that a full disk meets the write of its line
         self._parts = {
@@ -162,12 +163,14 @@ class CocoCollector:
             self._parts[part].write(json.dumps(item) + "\n")
         chunk.append(item)
 
-    def _rewind(self, part: str):
+    def _lines(self, part: str):
+        """The JSON lines of one temporary file, from its start (then back to its end)."""
         handle = self._parts[part]
         with self._parts_io():
             handle.flush()
         handle.seek(0)
-        return handle
+        yield from (line.rstrip("\n") for line in handle)
+        handle.seek(0, io.SEEK_END)
 
     def _categories(self, classes) -> list[dict]:
         return [{"id": c, "name": self.class_names.get(c, str(c))} for c in sorted(classes)]
@@ -196,7 +199,7 @@ class CocoCollector:
         area_index = {tuple(r): i for i, r in enumerate(evaluator.params.areaRng)}
         for entry in evaluator.evalImgs:
             if entry is not None:
-                key = (entry["image_id"] - 1) * self._n_areas + area_index[tuple(entry["aRng"])]
+                key = (entry["image_id"] - 1) * _N_AREAS + area_index[tuple(entry["aRng"])]
                 self._evaluated.setdefault(entry["category_id"], {})[key] = _pack(entry)
         self._images, self._annotations, self._results = [], [], []
 
@@ -210,14 +213,13 @@ class CocoCollector:
         # what COCOeval takes from the ground-truth file: its images and categories, sorted
         p.imgIds = list(range(1, self.n_images + 1))
         p.catIds = sorted(self.classes)
-        n_images, n_areas = len(p.imgIds), len(p.areaRng)
-        assert n_areas == self._n_areas
+        n_images = len(p.imgIds)
         entries = {}
         for k, category in enumerate(p.catIds):
             for key, packed in self._evaluated.get(category, {}).items():
-                image, area = divmod(key, n_areas)
-                entries[(k * n_areas + area) * n_images + image] = packed
-        evaluator.evalImgs = _SparseEvalImgs(len(p.catIds) * n_areas * n_images, entries, len(p.iouThrs))
+                image, area = divmod(key, _N_AREAS)
+                entries[(k * _N_AREAS + area) * n_images + image] = packed
+        evaluator.evalImgs = _SparseEvalImgs(len(p.catIds) * _N_AREAS * n_images, entries, len(p.iouThrs))
         evaluator._paramsEval = copy.deepcopy(p)
         with contextlib.redirect_stdout(io.StringIO()):
             evaluator.accumulate()
@@ -236,22 +238,14 @@ class CocoCollector:
     def ground_truth(self) -> dict:
         """The ground-truth file's content (read back from the temporary files)."""
         return {
-            "images": list(self._read("images")),
-            "annotations": list(self._read("annotations")),
+            "images": [json.loads(line) for line in self._lines("images")],
+            "annotations": [json.loads(line) for line in self._lines("annotations")],
             "categories": self._categories(self.classes),
         }
 
-    def _read(self, part: str):
-        handle = self._rewind(part)
-        for line in handle:
-            yield json.loads(line)
-        handle.seek(0, io.SEEK_END)
-
     def _write_list(self, out, part: str) -> None:
-        handle = self._rewind(part)
-        for i, line in enumerate(handle):
-            out.write((", " if i else "") + line.rstrip("\n"))
-        handle.seek(0, io.SEEK_END)
+        for i, line in enumerate(self._lines(part)):
+            out.write((", " if i else "") + line)
 
     def write(self, folder: Path) -> tuple[Path, Path]:
         """``coco_gt.json`` and ``coco_results.json`` in ``folder``, as ``json.dumps`` writes them."""
