@@ -78,18 +78,16 @@ lint: $(STAMP)
 	$(BIN)/ruff check sgcli tests benchmarks
 
 # The pipeline on the synthetic default: synth -> propose classic -> score handcrafted (1 and 5
-# shots) -> train-heads cpu -> evaluate. Every stage is cached: a second run skips the work done.
+# shots) -> train-heads cpu -> evaluate, in 7 calls. Every stage is cached: a second run skips the
+# work done.
 demo: $(STAMP)
 	$(SGCLI) synth $(DEMO_ROOT) --scenes $(DEMO_SCENES) --frames $(DEMO_FRAMES) --classes $(DEMO_CLASSES) --size $(DEMO_SIZE) --seed 0
 	$(SGCLI) propose graspnet $(DEMO)
 	$(SGCLI) score graspnet $(DEMO) --split train --shots 1 --episodes $(DEMO_TRAIN_EPISODES)
-	$(SGCLI) score graspnet $(DEMO) --split 10i --fold all --shots 1,5 --episodes $(DEMO_EPISODES)
-	for s in similar novel; do $(SGCLI) score graspnet $(DEMO) --split $$s --shots 1,5 --episodes $(DEMO_EPISODES) || exit 1; done
+	$(SGCLI) score graspnet $(DEMO) --split 10i,similar,novel --fold all --shots 1,5 --episodes $(DEMO_EPISODES)
 	$(SGCLI) train-heads graspnet $(DEMO) --preset cpu --epochs $(DEMO_EPOCHS) --augment $(DEMO_AUGMENT) $(DEMO_HEADS_OPTIONS)
 	$(SGCLI) evaluate graspnet $(DEMO) --split 10i --fold all --shots 1,5
-	for s in similar novel; do \
-	  $(SGCLI) evaluate graspnet $(DEMO) --split $$s --shots 1,5 --heads $(DEMO_HEADS) || exit 1; \
-	done
+	$(SGCLI) evaluate graspnet $(DEMO) --split similar,novel --shots 1,5 --heads $(DEMO_HEADS)
 
 check-graspnet:
 	$(call check,GRASPNET_ROOT SAM_CKPT PMF_CKPT)

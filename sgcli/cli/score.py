@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import console, progress_bar
-from sgcli.cli._runs import fold_list, parse_ints
+from sgcli.cli._runs import parse_ints, split_folds
 from sgcli.cli.options import (
     DEFAULT_CACHE,
     CacheOpt,
@@ -39,8 +39,8 @@ MODEL = "Scorer options"
 def score(
     ctx: typer.Context,
     dataset: DatasetArg,
-    split: Annotated[str, typer.Option(help="Split whose episodes are scored.")],
-    fold: Annotated[str | None, typer.Option(help="Fold(s) of a folded split: 0, 0,1 or all (10i: 0..3).")] = None,
+    split: Annotated[str, typer.Option(help="Split(s) whose episodes are scored: similar, or several: 10i,similar,novel.")],
+    fold: Annotated[str | None, typer.Option(help="Fold(s) of the folded split(s): 0, 0,1 or all (10i: 0..3).")] = None,
     shots: Annotated[str, typer.Option(help="Supports per episode (k); several runs: 1,5.")] = "1",
     episodes: Annotated[int | None, typer.Option("--episodes", "-n", help="Number of episodes (enumerated splits: all by default).")] = None,
     seed: Annotated[int, typer.Option(help="Episode sampling seed.")] = 0,
@@ -78,15 +78,18 @@ def score(
     backend = build_embedder(
         embedder, checkpoint=checkpoint, arch=arch, input_size=input_size, batch_size=batch_size, device=device
     )
-    runs = [(f, k) for f in fold_list(reader.folded_splits, split, fold) for k in parse_ints(shots, "shots")]
-    for run_fold, run_shots in runs:  # one embedder for every run: the model loads once
+    shot_list = parse_ints(shots, "shots")
+    splits = split_folds(reader, split, fold)
+    runs = [(s, f, k) for s, folds in splits for f in folds for k in shot_list]
+    for run_split, run_fold, run_shots in runs:  # one embedder for every run: the model loads once
         request = ScoreRequest(
-            reader, backend, cache, split, run_fold, run_shots, episodes, seed, segmentator,
+            reader, backend, cache, run_split, run_fold, run_shots, episodes, seed, segmentator,
             CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
             force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr), hubness,
         )  # fmt: skip
+        split_part = "" if len(splits) == 1 else f"{run_split}, "
         fold_part = "" if run_fold is None else f"fold {run_fold}, "  # an unfolded split has none
-        label = "" if len(runs) == 1 else f"{fold_part}{run_shots}-shot: "
+        label = "" if len(runs) == 1 else f"{split_part}{fold_part}{run_shots}-shot: "
         if calibrate:
             with progress_bar(f"embed {embedder}") as progress:
                 result = run_calibration(request, progress)

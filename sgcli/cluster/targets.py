@@ -130,11 +130,10 @@ def _demo(v: Mapping[str, str], prefix: str = "") -> list[Step]:
     d = ("graspnet", "--root", root, "--cache", cache)
     episodes = v["DEMO_EPISODES"]
     score = [("score", *d, "--split", "train", "--shots", "1", "--episodes", v["DEMO_TRAIN_EPISODES"])]
-    score += [("score", *d, "--split", "10i", "--fold", "all", "--shots", "1,5", "--episodes", episodes)]
-    score += [("score", *d, "--split", s, "--shots", "1,5", "--episodes", episodes) for s in ("similar", "novel")]
+    score += [("score", *d, "--split", "10i,similar,novel", "--fold", "all", "--shots", "1,5", "--episodes", episodes)]
     heads = CacheLayout(Path(cache), "graspnet", "kinect").run("classic", "handcrafted").heads(HeadsKey("cpu"))
     evaluate = [("evaluate", *d, "--split", "10i", "--fold", "all", "--shots", "1,5")]
-    evaluate += [("evaluate", *d, "--split", s, "--shots", "1,5", "--heads", str(heads)) for s in ("similar", "novel")]
+    evaluate += [("evaluate", *d, "--split", "similar,novel", "--shots", "1,5", "--heads", str(heads))]
     synth = ("synth", root, "--scenes", v["DEMO_SCENES"], "--frames", v["DEMO_FRAMES"], "--classes", v["DEMO_CLASSES"],
              "--size", v["DEMO_SIZE"], "--seed", "0")  # fmt: skip
     return _steps(prefix, [

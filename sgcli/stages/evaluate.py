@@ -45,7 +45,7 @@ from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_text_lines, atomic_write_text, check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import check_episodes_sources, read_episodes
+from sgcli.store.episodes import check_episodes_sources, read_episodes, require_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -312,18 +312,25 @@ def evaluate_run(
     return metrics, rows
 
 
+def check_evaluate(request: EvaluateRequest) -> None:
+    """What ``run_evaluate`` needs, checked before any work: valid names, the candidates (the
+    first stage missing is the one named) and the episodes files."""
+    open_candidates(request.run.candidates).close()
+    for fold in request.folds:
+        for k in request.shots:
+            require_episodes(request.run.episodes(request.evaluation_key(fold, k).episodes))
+    if request.skipped_pairs not in SKIPPED_PAIRS:
+        raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
+
+
 def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> tuple[list[RunMetrics], Path]:
     """Evaluate every (fold, shots) and write the results JSON and Markdown and the per-episode files.
 
     Returns:
         The metrics of each run, and the results JSON's path.
     """
+    check_evaluate(request)
     dataset, run = request.dataset, request.run
-    for fold in request.folds:  # every name is valid before any work
-        for k in request.shots:
-            request.evaluation_key(fold, k)
-    if request.skipped_pairs not in SKIPPED_PAIRS:
-        raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
     heads = request.heads_checkpoint
     runs = []
     keys = sorted({r.key for fold in request.folds for r in dataset.frame_refs(request.split, fold)})

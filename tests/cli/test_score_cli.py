@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import shutil
+
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -89,3 +93,40 @@ def test_one_call_scores_every_fold_and_shot_count(synth_root, proposed):
     result = invoke("evaluate", *common, "--fold", "all", "--shots", "1,2", "--out", proposed / "results")
     assert result.exit_code == 0, result.output
     assert invoke("score", *common, "--fold", "0", "--shots", "1,x").exit_code == 2
+
+
+def test_one_call_scores_and_evaluates_several_splits(synth_root, proposed, tmp_path):
+    """``--split 10i,similar --fold 0``: the folds go to 10i only; the files are those of one call per split."""
+    common = ["graspnet", "--root", synth_root, "--cache", proposed]
+    result = invoke("score", *common, "--split", "10i,similar", "--fold", "0", "--shots", "1,2", "-n", 5)
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    for label in ("10i, fold 0, 1-shot:", "10i, fold 0, 2-shot:", "similar, 1-shot:", "similar, 2-shot:"):
+        assert label in text
+    assert text.count(" 5 episodes (") == 4
+    alone = tmp_path / "alone"
+    shutil.copytree(proposed, alone, ignore=shutil.ignore_patterns("episodes-*"))
+    result = invoke("score", "graspnet", "--root", synth_root, "--cache", alone, "--split", "similar", "--shots", 2, "-n", 5)
+    assert result.exit_code == 0, result.output
+    name = "graspnet-kinect/classic+handcrafted/episodes-similar-2shot-s0.h5"
+    together, single = read_episodes(proposed / name), read_episodes(alone / name)
+    assert together.episodes == single.episodes
+    assert np.array_equal(together.chosen_row, single.chosen_row)
+    assert np.array_equal(together.similarity, single.similarity, equal_nan=True)
+
+    out = tmp_path / "results"
+    result = invoke("evaluate", *common, "--split", "10i,similar", "--fold", "0", "--shots", "1,2", "--out", out, "--json")
+    assert result.exit_code == 0, result.output
+    documents = json.loads(result.stdout)
+    assert [d["config"]["split"] for d in documents] == ["10i", "similar"]
+    assert [(r["fold"], r["shots"]) for r in documents[1]["runs"]] == [(None, 1), (None, 2)]
+    assert sorted(p.name for p in out.glob("results-*.json")) == ["results-10i-s0.json", "results-similar-s0.json"]
+
+    # every split is checked before the first runs: nothing written for 'similar'
+    for args in (["--split", "similar,bogus"], ["--split", "similar,novel", "--fold", "0"], ["--split", "similar,similar"]):
+        result = invoke("evaluate", *common, *args, "--out", tmp_path / "refused")
+        assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+        assert not (tmp_path / "refused").exists() or not any((tmp_path / "refused").iterdir())
+    result = invoke("evaluate", *common, "--split", "similar,novel", "--shots", 3, "--out", tmp_path / "refused")
+    assert result.exit_code == 2 and "no episodes file" in result.output and "similar-3shot" in result.output
+    assert not any((tmp_path / "refused").glob("results-*"))
