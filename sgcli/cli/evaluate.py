@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -70,13 +71,13 @@ def evaluate(
     """mIoU, FB-IoU, COCO AP / AP50 / AR1, A_sem and A_semGR of scored episodes."""
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
     shot_list = parse_ints(shots, "shots")
-    requests = [
-        EvaluateRequest(
-            reader, cache, run_split, tuple(folds), tuple(shot_list), seed, segmentator, embedder,
-            heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes, skipped_pairs,
-        )  # fmt: skip
-        for run_split, folds in split_folds(reader, split, fold)
-    ]
+    splits = split_folds(reader, split, fold)
+    first = EvaluateRequest(
+        reader, cache, splits[0][0], tuple(splits[0][1]), tuple(shot_list), seed, segmentator, embedder,
+        heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes, skipped_pairs,
+    )  # fmt: skip
+    # the other splits: the same request with the heads read once
+    requests = [first] + [replace(first, split=s, folds=tuple(f)) for s, f in splits[1:]]
     for request in requests:  # every split's episodes there before the first is evaluated
         check_evaluate(request)
     if report is not None:

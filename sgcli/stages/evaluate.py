@@ -79,8 +79,9 @@ class EvaluateRequest:
     miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
     # pairs the enumeration skipped for a grasp-less instance: COCO misses (GSMR-CNN) or left out
     skipped_pairs: str = "miss"
-    #: the checkpoint ``heads`` names, read once when the request is checked
-    heads_checkpoint: HeadsCheckpoint | None = field(default=None, init=False, repr=False, compare=False)
+    #: the checkpoint ``heads`` names, read (and checked) when the request is made; ``replace``
+    #: (another split of the same call) carries it over, so it is read and checked once
+    heads_checkpoint: HeadsCheckpoint | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for k in self.shots:
@@ -88,7 +89,7 @@ class EvaluateRequest:
         check_number("--finetune-steps", self.finetune_steps, minimum=0, integer=True)
         if self.out is not None:
             check_writable(self.out, "--out")
-        if self.heads is not None:
+        if self.heads is not None and self.heads_checkpoint is None:
             heads = HeadsCheckpoint.load(self.heads)
             object.__setattr__(self, "heads_checkpoint", heads)  # frozen: set once, here
             if heads.dataset and heads.dataset != self.dataset.name:
