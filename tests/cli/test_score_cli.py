@@ -121,6 +121,12 @@ def test_one_call_scores_and_evaluates_several_splits(synth_root, proposed, tmp_
     assert [d["config"]["split"] for d in documents] == ["10i", "similar"]
     assert [(r["fold"], r["shots"]) for r in documents[1]["runs"]] == [(None, 1), (None, 2)]
     assert sorted(p.name for p in out.glob("results-*.json")) == ["results-10i-s0.json", "results-similar-s0.json"]
+    report = tmp_path / "report"
+    result = invoke("evaluate", *common, "--split", "10i,similar", "--fold", "0", "--out", out, "--report", report)
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "graspnet 10i: classic + handcrafted" in text and "graspnet similar: classic + handcrafted" in text
+    assert (report / "10i" / "index.html").is_file() and (report / "similar" / "index.html").is_file()
 
     # every split is checked before the first runs: nothing written for 'similar'
     for args in (["--split", "similar,bogus"], ["--split", "similar,novel", "--fold", "0"], ["--split", "similar,similar"]):
