@@ -31,7 +31,7 @@ from sgcli.cli.options import (
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.geometry.matching import IOU_MODES
 from sgcli.report import write_report
-from sgcli.report.tables import terminal_tables
+from sgcli.report.tables import comparison_lines, terminal_tables
 from sgcli.stages.evaluate import (
     MIOU_CLASSES,
     SKIPPED_PAIRS,
@@ -96,8 +96,11 @@ def evaluate(
             documents.append({"results_json": str(results_json), **json.loads(results_json.read_text())})
         else:
             title = f"{dataset} {request.split}: {segmentator} + {embedder} (%, seed {seed})"
-            for table in terminal_tables([r.to_json() for r in runs], title):
+            rows = [r.to_json() for r in runs]
+            for table in terminal_tables(rows, title):
                 console.print(table.to_rich(console.width))
+            for line in comparison_lines(rows):
+                console.print(line, markup=False, highlight=False)
         say.print(f"results: {results_json} (Markdown, per-episode files and COCO json beside it)", markup=False, highlight=False)
         if report is not None:
             folder = report if len(requests) == 1 else report / request.split

@@ -23,6 +23,8 @@ A_sem has two rules (issue 12 item 5; both are always reported):
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,3 +93,25 @@ class GraspAccumulator:
     def a_sem_patch(self) -> float:
         """A_sem under FSG-Net's compact-patch rule."""
         return float(np.mean(self.sem_patch)) if self.sem_patch else float("nan")
+
+
+def paired_comparison(first: Sequence[bool], second: Sequence[bool]) -> dict:
+    """Two graspers' hits on the same episodes, compared pair by pair: how many episodes only
+    the first gets right, only the second, both and neither, and the exact two-sided McNemar
+    p-value (a binomial test, p = 1/2, on the episodes where they disagree): how likely a gap
+    at least this large is when neither is better. Rates on 100 episodes differ by a few points
+    by chance alone; the paired counts say whether a gap is more than that."""
+    if len(first) != len(second):
+        raise ValueError(f"{len(first)} against {len(second)} episodes: the comparison is per episode")
+    first_only = sum(bool(a) and not bool(b) for a, b in zip(first, second))
+    second_only = sum(bool(b) and not bool(a) for a, b in zip(first, second))
+    both = sum(bool(a) and bool(b) for a, b in zip(first, second))
+    n = first_only + second_only
+    tail = sum(math.comb(n, i) for i in range(min(first_only, second_only) + 1)) / 2**n
+    return {
+        "first_only": first_only,
+        "second_only": second_only,
+        "both": both,
+        "neither": len(first) - n - both,
+        "p_value": min(1.0, 2.0 * tail),
+    }

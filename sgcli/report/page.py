@@ -21,7 +21,7 @@ from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.report.drawing import bar_chart
 from sgcli.report.episodes import MASK_FAIL_IOU, episode_details, episode_row, save_image
-from sgcli.report.tables import metrics_table, run_name
+from sgcli.report.tables import comparison_lines, metrics_table, run_name
 from sgcli.store.atomic import atomic_write_text
 from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import read_episodes
@@ -252,7 +252,11 @@ def config_section(config: Mapping) -> list[str]:
 
 def metrics_section(plans: list[RunPlan]) -> list[str]:
     table = metrics_table([p.run for p in plans], "", with_seconds=True, run_names=True)
-    return ["<h2>Metrics</h2>", table.to_html(links={i: p.tag for i, p in enumerate(plans)})]
+    parts = ["<h2>Metrics</h2>", table.to_html(links={i: p.tag for i, p in enumerate(plans)})]
+    compared = comparison_lines([p.run for p in plans])
+    if compared:
+        parts.append("<ul>" + "".join(f"<li>{_esc(line)}</li>" for line in compared) + "</ul>")
+    return parts
 
 
 class _EpisodePictures:

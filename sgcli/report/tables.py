@@ -219,6 +219,21 @@ def split_table(runs: Sequence[Mapping]) -> Table:
     return table
 
 
+def comparison_lines(runs: Sequence[Mapping]) -> list[str]:
+    """Per run with heads, the heads against the mask-axis rule on the same episodes
+    (``sgcli.metrics.grasping.paired_comparison`` of their A_semGR hits)."""
+    lines = []
+    for r in runs:
+        c = r.get("extra", {}).get("a_sem_gr_heads_vs_rule")
+        if c is not None:
+            lines.append(
+                f"{run_name(r)}: A_semGR heads vs rule, episode by episode: {c['first_only']} only the heads "
+                f"grasp, {c['second_only']} only the rule, {c['both']} both, {c['neither']} neither "
+                f"(exact McNemar p = {c['p_value']:.2g})"
+            )
+    return lines
+
+
 def markdown_report(dataset: str, split: str, runs: Sequence[Mapping], config: Mapping) -> str:
     """``results-*.md``: the table shaped like the paper's (Table I for 10i, else II / III)."""
     lines = [f"# {dataset} {split}: {config['segmentator']} + {config['embedder']}", ""]
@@ -227,6 +242,9 @@ def markdown_report(dataset: str, split: str, runs: Sequence[Mapping], config: M
         lines += [table.title, "", table.to_markdown()]
     else:
         lines += [split_table(runs).to_markdown()]
+    compared = comparison_lines(runs)
+    if compared:
+        lines += [""] + [f"- {line}" for line in compared]
     paper = PAPER.get((dataset, split))
     if paper:
         lines += ["", f"Paper (on the real dataset): {paper}."]

@@ -39,7 +39,7 @@ from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.metrics.coco import CocoCollector
-from sgcli.metrics.grasping import GraspAccumulator, grasp_hits, patch_hit
+from sgcli.metrics.grasping import GraspAccumulator, grasp_hits, paired_comparison, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator
 from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_text_lines, atomic_write_text, check_writable
@@ -297,6 +297,8 @@ def evaluate_run(
     metrics.extra["skipped_pair_count"] = len(skipped)
     metrics.extra["absent_classes"] = absent
     metrics.extra["warnings"] = [_absent_warning(dataset, absent)] if absent else []
+    if heads is not None:  # A_semGR episode by episode: what the heads add to the rule, beyond chance
+        metrics.extra["a_sem_gr_heads_vs_rule"] = paired_comparison(grasps.sem_gr, rule.sem_gr)
     threshold = float(results.attrs.get("threshold", math.nan))
     if math.isfinite(threshold) and embeddings is not None and index is not None:
         negatives = negative_episodes(results.episodes, index, seed)

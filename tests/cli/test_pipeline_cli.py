@@ -49,6 +49,8 @@ def test_demo_pipeline(tmp_path):
         assert word in result.output
     summary = json.loads((out / "results-10i-s0+heads-cpu.json").read_text())
     assert "fold" in (out / "results-10i-s0+heads-cpu.md").read_text()
+    assert "A_semGR heads vs rule, episode by episode" in " ".join(result.output.split())
+    assert "exact McNemar p" in page
     for run in summary["runs"]:
         rows = [json.loads(line) for line in open(run["episodes_file"])]
         assert len(rows) == run["episodes"] == 12
@@ -59,6 +61,11 @@ def test_demo_pipeline(tmp_path):
         assert run["a_sem_patch"] == np.mean([r["a_sem_patch"] for r in rows])
         assert all(r["a_sem"] or not r["a_sem_patch"] for r in rows)
         assert all(r["a_sem_rule"] or not r["a_sem_patch_rule"] for r in rows)
+        # heads against the rule, episode by episode: the counts of the rows
+        compared = run["extra"]["a_sem_gr_heads_vs_rule"]
+        assert compared["first_only"] == sum(r["a_sem_gr"] and not r["a_sem_gr_rule"] for r in rows)
+        assert compared["second_only"] == sum(r["a_sem_gr_rule"] and not r["a_sem_gr"] for r in rows)
+        assert compared["both"] + compared["neither"] + compared["first_only"] + compared["second_only"] == 12
         # COCO: rerunning COCOeval on the written files gives the same numbers.
         again = coco_metrics(run["extra"]["coco_gt"], run["extra"]["coco_results"])
         assert again["AP"] == run["ap"] and again["AR1"] == run["ar1"]

@@ -12,7 +12,7 @@ from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
 from sgcli.metrics.coco import CocoCollector, coco_metrics
-from sgcli.metrics.grasping import fsgnet_patches, grasp_hits, patch_hit
+from sgcli.metrics.grasping import fsgnet_patches, grasp_hits, paired_comparison, patch_hit
 from sgcli.metrics.segmentation import IoUAccumulator, mask_iou
 from sgcli.structures import rle as rle_utils
 
@@ -55,6 +55,27 @@ def test_grasp_hits_hand_cases():
     assert grasp_hits(np.array([50.0, 50.0, math.radians(-89), 40.0, 20.0]), gt_vertical) == (True, True)
     assert grasp_hits(None, gt) == (False, False)
     assert grasp_hits(gt[0], np.zeros((0, 5))) == (False, False)
+
+
+def test_paired_comparison_is_the_exact_mcnemar_test():
+    """Counts of the discordant pairs, and scipy's two-sided binomial test (p = 1/2) on them."""
+    from scipy.stats import binomtest
+
+    rng = np.random.default_rng(3)
+    for n, p_first, p_second in ((100, 0.72, 0.76), (100, 0.89, 0.67), (40, 0.5, 0.5), (7, 1.0, 0.0)):
+        first, second = rng.random(n) < p_first, rng.random(n) < p_second
+        c = paired_comparison(first.tolist(), second.tolist())
+        assert c["first_only"] == int((first & ~second).sum()) and c["second_only"] == int((second & ~first).sum())
+        assert c["both"] == int((first & second).sum()) and c["neither"] == int((~first & ~second).sum())
+        discordant = c["first_only"] + c["second_only"]
+        expected = binomtest(c["first_only"], discordant, 0.5).pvalue if discordant else 1.0
+        assert math.isclose(c["p_value"], expected, rel_tol=1e-12)
+        assert paired_comparison(second.tolist(), first.tolist())["p_value"] == c["p_value"]
+    # 5 against 9 of 14 discordant pairs, by hand: 2 x (1 + 14 + 91 + 364 + 1001 + 2002) / 2^14
+    hand = paired_comparison([True] * 5 + [False] * 9, [False] * 5 + [True] * 9)
+    assert math.isclose(hand["p_value"], 2 * 3473 / 16384)
+    with pytest.raises(ValueError, match="per episode"):
+        paired_comparison([True], [True, False])
 
 
 def test_a_sem_fsgnet_patch_rule_is_the_compact_patch():
