@@ -11,11 +11,14 @@ if TYPE_CHECKING:
 
 
 def parse_ints(text: str, what: str) -> list[int]:
-    """``"1,5"`` -> [1, 5]; anything else is a ConfigError naming ``--<what>``."""
+    """``"1,5"`` -> [1, 5]; anything else (no value, one twice) is a ConfigError naming ``--<what>``."""
     try:
-        return [int(v) for v in text.split(",") if v.strip()]
+        values = [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise ConfigError(f"--{what} {text!r}: expected integers separated by commas, e.g. 1,5") from None
+        values = []
+    if not values or len(set(values)) != len(values):
+        raise ConfigError(f"--{what} {text!r}: expected integers separated by commas, each once, e.g. 1,5")
+    return values
 
 
 def split_folds(dataset: Dataset, splits: str, fold: str | None) -> list[tuple[str, list[int | None]]]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -76,8 +75,7 @@ def evaluate(
         reader, cache, splits[0][0], tuple(splits[0][1]), tuple(shot_list), seed, segmentator, embedder,
         heads, out, iou_mode, device, support_mode, finetune_steps, miou_classes, skipped_pairs,
     )  # fmt: skip
-    # the other splits: the same request with the heads read once
-    requests = [first] + [replace(first, split=s, folds=tuple(f)) for s, f in splits[1:]]
+    requests = [first] + [first.for_split(s, tuple(f)) for s, f in splits[1:]]
     for request in requests:  # every split's episodes there before the first is evaluated
         check_evaluate(request)
     if report is not None:

@@ -31,7 +31,7 @@ from sgcli.errors import ConfigError
 from sgcli.fewshot.crops import CropConfig
 from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.registry import build_embedder
-from sgcli.stages.score import ScoreRequest, run_calibration, run_score
+from sgcli.stages.score import ScoreRequest, check_score, run_calibration, run_score
 
 MODEL = "Scorer options"
 
@@ -80,16 +80,20 @@ def score(
     )
     shot_list = parse_ints(shots, "shots")
     splits = split_folds(reader, split, fold)
-    runs = [(s, f, k) for s, folds in splits for f in folds for k in shot_list]
-    for run_split, run_fold, run_shots in runs:  # one embedder for every run: the model loads once
-        request = ScoreRequest(
+    requests = [
+        ScoreRequest(
             reader, backend, cache, run_split, run_fold, run_shots, episodes, seed, segmentator,
             CropConfig(margin=crop_margin), support_mode, min_area, threshold if multi_instance else None,
             force, FinetuneConfig(steps=finetune_steps, lr=finetune_lr), hubness,
         )  # fmt: skip
-        split_part = "" if len(splits) == 1 else f"{run_split}, "
-        fold_part = "" if run_fold is None else f"fold {run_fold}, "  # an unfolded split has none
-        label = "" if len(runs) == 1 else f"{split_part}{fold_part}{run_shots}-shot: "
+        for run_split, folds in splits for run_fold in folds for run_shots in shot_list
+    ]
+    for request in requests:  # every run's inputs there before the first writes anything
+        check_score(request)
+    for request in requests:  # one embedder for every run: the model loads once
+        split_part = "" if len(splits) == 1 else f"{request.split}, "
+        fold_part = "" if request.fold is None else f"fold {request.fold}, "  # an unfolded split has none
+        label = "" if len(requests) == 1 else f"{split_part}{fold_part}{request.shots}-shot: "
         if calibrate:
             with progress_bar(f"embed {embedder}") as progress:
                 result = run_calibration(request, progress)

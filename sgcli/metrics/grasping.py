@@ -23,11 +23,11 @@ A_sem has two rules (issue 12 item 5; both are always reported):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import binom
 
 from sgcli.geometry.matching import any_match, point_in_any
 
@@ -107,7 +107,9 @@ def paired_comparison(first: Sequence[bool], second: Sequence[bool]) -> dict:
     second_only = sum(bool(b) and not bool(a) for a, b in zip(first, second))
     both = sum(bool(a) and bool(b) for a, b in zip(first, second))
     n = first_only + second_only
-    tail = sum(math.comb(n, i) for i in range(min(first_only, second_only) + 1)) / 2**n
+    # the smaller count's tail, doubled (the binomial at p = 1/2 is symmetric); scipy's cdf,
+    # not a sum of exact binomial coefficients, which grows quadratically with n (100k episodes)
+    tail = float(binom.cdf(min(first_only, second_only), n, 0.5))
     return {
         "first_only": first_only,
         "second_only": second_only,

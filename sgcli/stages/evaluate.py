@@ -45,7 +45,7 @@ from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_text_lines, atomic_write_text, check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import check_episodes_sources, read_episodes, require_episodes
+from sgcli.store.episodes import check_episodes_sources, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -79,9 +79,8 @@ class EvaluateRequest:
     miou_classes: str = "all"  # mIoU over every class of the fold (PFENet) or the classes seen
     # pairs the enumeration skipped for a grasp-less instance: COCO misses (GSMR-CNN) or left out
     skipped_pairs: str = "miss"
-    #: the checkpoint ``heads`` names, read (and checked) when the request is made; ``replace``
-    #: (another split of the same call) carries it over, so it is read and checked once
-    heads_checkpoint: HeadsCheckpoint | None = field(default=None, repr=False, compare=False)
+    #: the checkpoint ``heads`` names, read once when the request is checked
+    heads_checkpoint: HeadsCheckpoint | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for k in self.shots:
@@ -89,7 +88,7 @@ class EvaluateRequest:
         check_number("--finetune-steps", self.finetune_steps, minimum=0, integer=True)
         if self.out is not None:
             check_writable(self.out, "--out")
-        if self.heads is not None and self.heads_checkpoint is None:
+        if self.heads is not None:
             heads = HeadsCheckpoint.load(self.heads)
             object.__setattr__(self, "heads_checkpoint", heads)  # frozen: set once, here
             if heads.dataset and heads.dataset != self.dataset.name:
@@ -100,6 +99,14 @@ class EvaluateRequest:
             other = heads.other_data(self.heads, self.dataset.name, self.dataset.sources(IMAGE_FILES))
             if other is not None:
                 warn(other)
+
+    def for_split(self, split: str, folds: tuple[int | None, ...]) -> EvaluateRequest:
+        """The same request on another split, with the heads read and checked once (a warning
+        about them is not repeated): ``evaluate --split similar,novel``."""
+        other = replace(self, split=split, folds=folds, heads=None)
+        object.__setattr__(other, "heads", self.heads)  # frozen: as __post_init__ sets it
+        object.__setattr__(other, "heads_checkpoint", self.heads_checkpoint)
+        return other
 
     @property
     def run(self) -> RunLayout:
@@ -316,14 +323,27 @@ def evaluate_run(
 
 
 def check_evaluate(request: EvaluateRequest) -> None:
-    """What ``run_evaluate`` needs, checked before any work: valid names, the candidates (the
-    first stage missing is the one named) and the episodes files."""
-    open_candidates(request.run.candidates).close()
+    """What ``run_evaluate`` needs, checked before any work (``evaluate`` checks every split of
+    a call first): valid names; the candidates, from the frames' current files (a missing file
+    names ``propose``, the first stage missing); every episodes file, there, sampled under the
+    reader's labels and from these candidates."""
     for fold in request.folds:
         for k in request.shots:
-            require_episodes(request.run.episodes(request.evaluation_key(fold, k).episodes))
+            request.evaluation_key(fold, k)
     if request.skipped_pairs not in SKIPPED_PAIRS:
         raise ConfigError(f"--skipped-pairs {request.skipped_pairs!r}: choose {' or '.join(SKIPPED_PAIRS)}")
+    dataset, run = request.dataset, request.run
+    with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), _frame_keys(request)) as candidates:
+        for fold in request.folds:
+            for k in request.shots:
+                path = run.episodes(request.evaluation_key(fold, k).episodes)
+                results = read_episodes(path)
+                _check_labels(dataset, results.attrs, path)
+                check_episodes_sources(path, results, candidates.table)
+
+
+def _frame_keys(request: EvaluateRequest) -> list[str]:
+    return sorted({r.key for fold in request.folds for r in request.dataset.frame_refs(request.split, fold)})
 
 
 def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> tuple[list[RunMetrics], Path]:
@@ -336,17 +356,14 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     dataset, run = request.dataset, request.run
     heads = request.heads_checkpoint
     runs = []
-    keys = sorted({r.key for fold in request.folds for r in dataset.frame_refs(request.split, fold)})
-    with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
+    with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), _frame_keys(request)) as candidates:
         embeddings = None
         for fold in request.folds:
             index = build_index(dataset, dataset.frame_refs(request.split, fold), request.cache)
             for k in request.shots:
                 key = request.evaluation_key(fold, k)
                 episodes_path = run.episodes(key.episodes)
-                results = read_episodes(episodes_path)
-                _check_labels(dataset, results.attrs, episodes_path)
-                check_episodes_sources(episodes_path, results, candidates.table)
+                results = read_episodes(episodes_path)  # its labels and sources: check_evaluate
                 if math.isfinite(float(results.attrs.get("threshold", math.nan))) and embeddings is None:
                     embeddings = EmbeddingStore(
                         run.embeddings, run.support_embeddings, dataset.sources(IMAGE_FILES),

@@ -260,23 +260,42 @@ def rank_episodes(
     )
 
 
+def check_score(request: ScoreRequest) -> None:
+    """What ``run_score`` needs, checked before any work (``score`` checks every run of a call
+    first): the names, the embedder, and candidates of the split's frames from its current files."""
+    dataset = request.dataset
+    _check_request(request)
+    keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
+    with open_candidates(request.run.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
+        _check_queries(request, request.draw(), candidates)
+
+
+def _check_request(request: ScoreRequest) -> None:
+    if request.finetune.steps > 0 and not request.embedder.finetunable:
+        raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {request.embedder.name}")
+    _ = request.key  # validates the names
+
+
+def _check_queries(request: ScoreRequest, draw, candidates) -> None:
+    missing = [k for k in draw.queries() if k not in candidates.table.position]
+    if missing:
+        raise DataError(
+            f"{request.run.candidates}: no candidates for {len(missing)} query frame(s) of split {request.split!r} "
+            f"(e.g. {sorted(missing)[0]}); run `sgcli propose` on that split"
+        )
+
+
 def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreSummary:
     """Embed the split (cached) and write the episodes file with the classifier's choices."""
     dataset, embedder, finetune = request.dataset, request.embedder, request.finetune
-    if finetune.steps > 0 and not embedder.finetunable:
-        raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {embedder.name}")
-    key = request.key  # validates the names before any work
+    _check_request(request)  # before any work
+    key = request.key
     paths = request.run
     keys = [r.key for r in dataset.frame_refs(request.split, request.fold)]
     path = paths.episodes(key)
     with open_candidates(paths.candidates, dataset.sources(IMAGE_FILES), keys) as candidates:
         draw = request.draw()
-        missing = [k for k in draw.queries() if k not in candidates.table.position]
-        if missing:
-            raise DataError(
-                f"{paths.candidates}: no candidates for {len(missing)} query frame(s) of split {request.split!r} "
-                f"(e.g. {sorted(missing)[0]}); run `sgcli propose` on that split"
-            )
+        _check_queries(request, draw, candidates)
         keys = [k for k in keys if k in candidates.table.position]
         start = time.perf_counter()
         frames, crops = embed_split(

@@ -98,18 +98,13 @@ def write_episode_chunks(
     return path
 
 
-def require_episodes(path: Path) -> None:
-    """A missing episodes file: one line saying which command writes it."""
-    if not Path(path).is_file():
+def read_episodes(path: Path) -> EpisodeResults:
+    path = Path(path)
+    if not path.is_file():
         raise SgcliError(
             f"{path}: no episodes file; `sgcli score` writes it: run it first for this split, shots and seed, "
             f"or, {ELSEWHERE}"
         )
-
-
-def read_episodes(path: Path) -> EpisodeResults:
-    path = Path(path)
-    require_episodes(path)
     try:
         with h5py.File(path, "r") as f:
             if f.attrs.get("schema") != SCHEMA:

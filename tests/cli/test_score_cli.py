@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import h5py
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -135,4 +136,27 @@ def test_one_call_scores_and_evaluates_several_splits(synth_root, proposed, tmp_
         assert not (tmp_path / "refused").exists() or not any((tmp_path / "refused").iterdir())
     result = invoke("evaluate", *common, "--split", "similar,novel", "--shots", 3, "--out", tmp_path / "refused")
     assert result.exit_code == 2 and "no episodes file" in result.output and "similar-3shot" in result.output
-    assert not any((tmp_path / "refused").glob("results-*"))
+    assert not any((tmp_path / "refused").glob("*"))
+    for args in (["--fold", ","], ["--fold", "0,0"], ["--shots", "1,1"]):
+        result = invoke("score", *common, "--split", "10i,similar", "--fold", "0", *args)
+        assert result.exit_code == 2 and "each once" in result.output, result.output
+
+    # a later split's episodes sampled under other labels: refused before the first split is written
+    tampered = tmp_path / "tampered"
+    shutil.copytree(proposed, tampered)
+    with h5py.File(tampered / name, "r+") as f:
+        f.attrs["labels"] = json.dumps({"grasp_assignment": "mask"})
+    args = ["--root", synth_root, "--cache", tampered, "--split", "10i,similar", "--fold", "0", "--shots", "1,2"]
+    result = invoke("evaluate", "graspnet", *args, "--out", tmp_path / "refused")
+    assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    assert not any((tmp_path / "refused").glob("*"))
+
+
+def test_one_call_over_splits_refuses_a_later_split_without_candidates(synth_root, tmp_path):
+    """Candidates of the training frames only: scoring train and similar writes nothing at all."""
+    cache = tmp_path / "cache"
+    common = ["graspnet", "--root", synth_root, "--cache", cache]
+    assert invoke("propose", *common, "--split", "train").exit_code == 0
+    result = invoke("score", *common, "--split", "train,similar", "-n", 4)
+    assert result.exit_code == 2 and "run `sgcli propose` on that split" in " ".join(result.output.split())
+    assert not list(cache.rglob("episodes-*"))

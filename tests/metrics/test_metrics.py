@@ -58,18 +58,24 @@ def test_grasp_hits_hand_cases():
 
 
 def test_paired_comparison_is_the_exact_mcnemar_test():
-    """Counts of the discordant pairs, and scipy's two-sided binomial test (p = 1/2) on them."""
+    """Counts of the discordant pairs, and the two-sided binomial test (p = 1/2) on them: scipy's
+    binomtest, and for small counts the sum of exact binomial coefficients."""
     from scipy.stats import binomtest
 
     rng = np.random.default_rng(3)
-    for n, p_first, p_second in ((100, 0.72, 0.76), (100, 0.89, 0.67), (40, 0.5, 0.5), (7, 1.0, 0.0)):
+    cases = ((100, 0.72, 0.76), (100, 0.89, 0.67), (40, 0.5, 0.5), (7, 1.0, 0.0), (0, 0.5, 0.5), (100_000, 0.5, 0.51))
+    for n, p_first, p_second in cases:
         first, second = rng.random(n) < p_first, rng.random(n) < p_second
         c = paired_comparison(first.tolist(), second.tolist())
         assert c["first_only"] == int((first & ~second).sum()) and c["second_only"] == int((second & ~first).sum())
         assert c["both"] == int((first & second).sum()) and c["neither"] == int((~first & ~second).sum())
         discordant = c["first_only"] + c["second_only"]
         expected = binomtest(c["first_only"], discordant, 0.5).pvalue if discordant else 1.0
-        assert math.isclose(c["p_value"], expected, rel_tol=1e-12)
+        assert math.isclose(c["p_value"], expected, rel_tol=1e-9)
+        if discordant <= 200:
+            small = min(c["first_only"], c["second_only"])
+            exact = min(1.0, 2 * sum(math.comb(discordant, i) for i in range(small + 1)) / 2**discordant)
+            assert math.isclose(c["p_value"], exact, rel_tol=1e-9)
         assert paired_comparison(second.tolist(), first.tolist())["p_value"] == c["p_value"]
     # 5 against 9 of 14 discordant pairs, by hand: 2 x (1 + 14 + 91 + 364 + 1001 + 2002) / 2^14
     hand = paired_comparison([True] * 5 + [False] * 9, [False] * 5 + [True] * 9)
