@@ -324,6 +324,8 @@ def train_heads(
         losses_fn[head] = nn.CrossEntropyLoss(
             weight=None if w is None else w.to(torch_device), reduction="none" if masked else "mean"
         )
+    # the masked loss regions: the target's patches (graspable) or every drawn one's (labelled)
+    region_index = item_index("labelled" if loss_region == "labelled" else "quality")
     generator = torch.Generator().manual_seed(seed)
     first_epoch = min((checkpoint.epochs.get(h, 0) for h in heads), default=epochs)
     for epoch in range(first_epoch, epochs):
@@ -341,9 +343,7 @@ def train_heads(
                 group["lr"] = scheduled_lr(preset, lr or preset.lr, epoch, epochs)
         for step, batch in enumerate(loader):
             inputs = batch[0].to(torch_device)
-            # the masked loss regions: the target's patches (graspable) or every drawn one's (labelled)
-            region_map = "labelled" if loss_region == "labelled" else "quality"
-            region = (batch[item_index(region_map)] > 0).to(torch_device)
+            region = (batch[region_index] > 0).to(torch_device)
             count += len(inputs)
             for head in active:
                 optims[head].zero_grad()

@@ -12,8 +12,9 @@ loading a whole run holds about 16 KB per image (its indexes, every image x
 category IoU entry and per-image result), so :class:`CocoCollector` evaluates
 its images a chunk at a time with pycocotools' own ``COCOeval.evaluate`` and
 keeps of each per-image result only the four arrays ``accumulate`` reads, packed
-in one array (exact AP must keep every detection's score and matches: about
-1.6 KB per image in all); one
+in one array (exact AP must keep every detection's score and matches: an
+evaluate run grows about 1.6 KB per image up to 30k images, 3.3 KB from 30k to
+100k, docs/propose.md); one
 ``accumulate`` and ``summarize`` over them all gives the numbers a one-shot
 COCOeval of the written files gives (``evaluateImg`` looks at one image and
 one category, so the chunks change nothing; tested equal). The images,

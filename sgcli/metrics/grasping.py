@@ -103,9 +103,8 @@ def paired_comparison(first: Sequence[bool], second: Sequence[bool]) -> dict:
     by chance alone; the paired counts say whether a gap is more than that."""
     if len(first) != len(second):
         raise ValueError(f"{len(first)} against {len(second)} episodes: the comparison is per episode")
-    first_only = sum(bool(a) and not bool(b) for a, b in zip(first, second))
-    second_only = sum(bool(b) and not bool(a) for a, b in zip(first, second))
-    both = sum(bool(a) and bool(b) for a, b in zip(first, second))
+    a, b = np.asarray(first, bool), np.asarray(second, bool)
+    first_only, second_only, both = int((a & ~b).sum()), int((b & ~a).sum()), int((a & b).sum())
     n = first_only + second_only
     # the smaller count's tail, doubled (the binomial at p = 1/2 is symmetric); scipy's cdf,
     # not a sum of exact binomial coefficients, which grows quadratically with n (100k episodes)

@@ -148,7 +148,8 @@ def test_one_call_scores_and_evaluates_several_splits(synth_root, proposed, tmp_
         f.attrs["labels"] = json.dumps({"grasp_assignment": "mask"})
     args = ["--root", synth_root, "--cache", tampered, "--split", "10i,similar", "--fold", "0", "--shots", "1,2"]
     result = invoke("evaluate", "graspnet", *args, "--out", tmp_path / "refused")
-    assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    text = " ".join(result.output.split())
+    assert result.exit_code == 2 and "episodes-similar-2shot-s0.h5: sampled with grasp_assignment=mask" in text, text
     assert not any((tmp_path / "refused").glob("*"))
 
 
