@@ -23,6 +23,43 @@ def realdata() -> Path:
     return path
 
 
+def training_seed() -> int:
+    """The seed of the tests that train a network: ``SGCLI_TEST_SEED`` (default 0).
+
+    Their assertions hold for every seed with a margin measured across seeds, thread counts and
+    CPU kernels (docs/reproduce.md has the command that checks it): a trained network's weights
+    differ between CPUs, so no test of learning asserts one run's exact outcome."""
+    return int(os.environ.get("SGCLI_TEST_SEED", "0"))
+
+
+@pytest.fixture(scope="module")
+def training_threads():
+    """The torch thread count of a module that trains: ``OMP_NUM_THREADS`` when set (the
+    learning tests' floors are measured at 1 and 2), else one (a busy 2-core runner starves a
+    thread pool)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS") or 1))
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def reproducible_torch():
+    """For a module that compares two runs of the same computation: one intra-op torch thread
+    (a sum split over another thread count is rounded otherwise) and torch's deterministic
+    algorithms (an op without one raises instead of differing from run to run)."""
+    import torch
+
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    yield
+    torch.use_deterministic_algorithms(deterministic)
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def one_thread():
     """One intra-op torch thread for a module: its tensors are small, and a busy 2-core runner

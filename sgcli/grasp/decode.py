@@ -68,14 +68,15 @@ def decode_grasp(
     cx, cy = centroids[region]
     nearest = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
     gx, gy = int(xs[nearest]), int(ys[nearest])
-    return _grasp_at(gx, gy, q, angle_logits, width_logits, grid, bins, depth, fx)
+    return grasp_at(gx, gy, q, angle_logits, width_logits, grid, bins, depth, fx)
 
 
-def _grasp_at(
+def grasp_at(
     gx: int, gy: int, q: np.ndarray, angle_logits: np.ndarray, width_logits: np.ndarray,
     grid: WorkGrid, bins: Bins, depth: np.ndarray | None, fx: float | None,
 ) -> DecodedGrasp:
-    """The grasp the heads give at one grid pixel (angle and width classes there)."""
+    """The grasp the heads give at one grid pixel (angle and width classes there; ``q`` the
+    quality head's Q_f on the grid)."""
     theta = float(bins.angle_centre(int(np.argmax(angle_logits[:, gy, gx]))))
     width = float(bins.width_centre(int(np.argmax(width_logits[1:, gy, gx])) + 1))
     x, y = gx / grid.scale, gy / grid.scale
@@ -120,7 +121,7 @@ def decode_grasps(
         gy, gx = divmod(int(flat), gw)
         if all((gx - tx) ** 2 + (gy - ty) ** 2 > spacing**2 for tx, ty in taken):
             taken.append((gx, gy))
-            ranked.append(_grasp_at(gx, gy, q, angle_logits, width_logits, grid, bins, depth, fx))
+            ranked.append(grasp_at(gx, gy, q, angle_logits, width_logits, grid, bins, depth, fx))
     return ranked
 
 

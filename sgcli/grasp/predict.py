@@ -13,7 +13,7 @@ import torch
 
 from sgcli.device import resolve_device
 from sgcli.grasp.checkpoint import HeadsCheckpoint
-from sgcli.grasp.decode import DecodedGrasp, decode_grasp, decode_grasps
+from sgcli.grasp.decode import DecodedGrasp, decode_grasp, decode_grasps, grasp_at, softmax
 from sgcli.grasp.heads import HEADS
 from sgcli.grasp.targets import WorkGrid, head_inputs
 
@@ -56,6 +56,18 @@ class GraspPredictor:
         return decode_grasp(
             maps["quality"], maps["angle"], maps["width"], grid, ck.bins, depth, fx, rng or self.rng
         )
+
+    def grasp_at(self, depth: np.ndarray, heatmap: np.ndarray, fx: float | None, x: float, y: float) -> DecodedGrasp:
+        """The angle and width heads' grasp at a given frame pixel ``(x, y)`` (the quality head's
+        Q_f there as its quality): the heads' orientation and opening without their choice of
+        centre, e.g. to compare them with a fixed angle and width at the same point."""
+        ck = self.checkpoint
+        grid = WorkGrid.for_frame(depth.shape[0], depth.shape[1], ck.preset.long_side)
+        maps = self.maps(head_inputs(depth, heatmap, grid))
+        gx = min(max(int(round(x * grid.scale)), 0), grid.grid_width - 1)
+        gy = min(max(int(round(y * grid.scale)), 0), grid.grid_height - 1)
+        q = softmax(maps["quality"][:, : grid.grid_height, : grid.grid_width].astype(np.float64))[1]
+        return grasp_at(gx, gy, q, maps["angle"], maps["width"], grid, ck.bins, depth, fx)
 
     def grasps(
         self,

@@ -96,7 +96,7 @@ def run_killable(ws: Path, args: list, kill_at: int = -1) -> Result:
 
 
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory, one_thread) -> Path:
+def workspace(tmp_path_factory, reproducible_torch) -> Path:
     """Synthetic dataset, candidates, episodes, 1-epoch heads: each stage's inputs (built in-process)."""
     import cv2
 

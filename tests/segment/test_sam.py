@@ -243,11 +243,11 @@ def frame_of(rgb: np.ndarray, key: str = "synthetic/0") -> Frame:
     return Frame(key, rgb, None, np.zeros((h, w), np.int32), {}, None)
 
 
-pytestmark = pytest.mark.usefixtures("one_thread")
+pytestmark = pytest.mark.usefixtures("reproducible_torch")
 
 
 @pytest.fixture(scope="module")
-def sam(one_thread) -> Sam:
+def sam(reproducible_torch) -> Sam:
     return tiny_sam()
 
 
