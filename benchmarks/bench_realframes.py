@@ -1,6 +1,17 @@
-"""The weight-free default (classic + handcrafted) on the two real frames of ``../shared/realdata``.
+"""The weight-free default (classic + handcrafted) on the real frames of ``../shared/realdata``.
 
-Figures (issue 13; the measures are defined in ``tests/realdata/frames.py``):
+Figures on the labelled RGB-D frames (issue 25; the measures in
+``tests/realdata/labelled.py``: GraspNet-1Billion's scene in the reader's
+layout, the M2T2 lab frames, every labelled frame the folder holds), per
+frame and in total: proposal recall at IoU 0.5 / 0.75, candidates kept, the
+right object chosen with a support from another frame, grasp success against
+the real rect labels (A_semGR's rule, exact IoU) over every labelled object
+and over the right choices, the "no grasp fits" refusals split into right (no
+labelled grasp narrower than the stroke) and wrong, seconds per stage; and
+the grasp rules alone on the ground-truth masks (first grasp right, wrong
+refusals), ``search`` beside ``axis``.
+
+Figures on the two unlabelled-depth frames (issue 13; the measures are defined in ``tests/realdata/frames.py``):
 
 - OCID frame (colour only): instances recalled by a kept candidate at IoU >= 0.5
   and >= 0.75; selection hits (chosen candidate IoU >= 0.5) for one-shot
@@ -49,12 +60,52 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def load_frames_module():
-    spec = importlib.util.spec_from_file_location("realframes", REPO / "tests" / "realdata" / "frames.py")
+def load_frames_module(name: str = "frames"):
+    spec = importlib.util.spec_from_file_location(f"real{name}", REPO / "tests" / "realdata" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    sys.modules["realframes"] = module  # dataclasses look their module up
+    sys.modules[f"real{name}"] = module  # dataclasses look their module up
     spec.loader.exec_module(module)
     return module
+
+
+def labelled_report(realdata: Path) -> None:
+    """The labelled RGB-D frames (module docstring)."""
+    from sgcli.pipeline import Pipeline
+
+    L = load_frames_module("labelled")
+    frames = L.labelled_frames(realdata)
+    print(f"Labelled RGB-D frames: {len(frames)} ({', '.join(f.key for f in frames)})")
+    for rule in ("search", "axis"):
+        try:
+            rows = L.first_grasps_on_truth(frames, Pipeline(grasp_rule=rule))
+        except TypeError:  # a version without grasp rules
+            continue
+        hits, refused = sum(bool(r[2]) for r in rows), sum(r[2] is None for r in rows)
+        wrong = sum(r[3] for r in rows)
+        print(f"  ground-truth masks, rule {rule:<6}: first grasp right {hits}/{len(rows)}, refused {refused} (wrongly {wrong})")
+    results = L.run_frames(frames, Pipeline())
+    header = f"  {'frame':<42} {'obj':>3} {'cand':>4} {'R@.5':>4} {'R@.75':>5} {'right':>5} {'grasp':>7} {'on right':>8} {'refused ok/wrong':>16} {'propose s':>9} {'per obj s':>9}"
+    print(header)
+    total = []
+    for fr in results:
+        total += fr.objects
+        print("  " + _row(fr.key, fr.objects, fr.candidates, fr.propose_seconds))
+    print("  " + _row("total", total, sum(fr.candidates for fr in results), sum(fr.propose_seconds for fr in results)))
+
+
+def _row(name: str, objects, candidates: int, propose_seconds: float) -> str:
+    labelled = [o for o in objects if o.labelled]
+    on_right = [o for o in labelled if o.right]
+    refused_ok = sum(o.refused and not o.narrowest_label_m <= 0.08 for o in labelled)
+    refused_wrong = sum(o.refused and o.narrowest_label_m <= 0.08 for o in labelled)
+    grasp = f"{sum(bool(o.grasp_hit) for o in labelled)}/{len(labelled)}" if labelled else "-"
+    right_grasp = f"{sum(bool(o.grasp_hit) for o in on_right)}/{len(on_right)}" if labelled else "-"
+    per = statistics.mean(o.seconds for o in objects) if objects else float("nan")
+    return (
+        f"{name:<42} {len(objects):>3} {candidates:>4} {sum(o.best_iou >= 0.5 for o in objects):>4} "
+        f"{sum(o.best_iou >= 0.75 for o in objects):>5} {sum(o.right for o in objects):>5} {grasp:>7} "
+        f"{right_grasp:>8} {f'{refused_ok}/{refused_wrong}':>16} {propose_seconds:>9.1f} {per:>9.2f}"
+    )
 
 
 def timed(fn, repeats: int) -> tuple[float, float, object]:
@@ -80,6 +131,8 @@ def main() -> None:
 
     F = load_frames_module()
     realdata = args.shared / "realdata"
+    if importlib.util.find_spec("sgcli.grasp.search") is not None:  # a version with the labelled yardstick
+        labelled_report(realdata)
     seg, emb = ClassicSegmentator(), HandcraftedEmbedder()
     try:
         from sgcli.fewshot.ranking import HUBNESS

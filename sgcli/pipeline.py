@@ -41,6 +41,7 @@ from sgcli.geometry.camera import (
 )
 from sgcli.grasp.decode import MASK_MARGIN, mask_axis_grasps
 from sgcli.grasp.predict import GraspPredictor
+from sgcli.grasp.search import search_grasps
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
 from sgcli.segment.registry import build_segmentator
 from sgcli.structures import rle as rle_utils
@@ -54,6 +55,8 @@ DEFAULT_MAX_OPENING_M = 0.08
 DEFAULT_FINGER_DEPTH_M = 0.03
 #: ranked grasps considered against the stroke (heads: decoded + alternatives by Q_f)
 RANKED_GRASPS = 16
+#: the grasp rules without heads (Pipeline's ``grasp_rule``)
+GRASP_RULES = ("search", "axis")
 
 
 @dataclass
@@ -63,8 +66,9 @@ class GraspResult:
     Attributes:
         found: a candidate was chosen (above the threshold, in multi-instance mode).
         grasp_px: (5,) ``[x, y, theta, w, h]`` pixels and radians, or None.
-        grasp_source: ``heads`` or ``mask-axis`` (no heads given: the chosen
-            mask's minor axis).
+        grasp_source: ``heads``, ``mask-search`` (no heads given: the search
+            over the chosen mask, :mod:`sgcli.grasp.search`) or ``mask-axis``
+            (``grasp_rule="axis"``, or no depth to search on: the mask's minor axis).
         quality: Q_f at the grasp centre (heads only).
         similarity: the chosen candidate's cosine similarity to the prototype.
         mask_rle: the chosen mask (COCO RLE), or None.
@@ -166,7 +170,12 @@ class Pipeline:
         segmentator: registry name (``classic``, ``sam``, ...).
         embedder: embedder registry name (``handcrafted``, ``pmf``, ``dino``).
         heads: a heads checkpoint of ``sgcli train-heads``; None grasps the
-            chosen mask across its minor axis.
+            chosen mask by ``grasp_rule``.
+        grasp_rule: without heads, ``search`` (default: every part of the mask,
+            every closing direction, openings measured on the depth, room for
+            the jaws checked; :mod:`sgcli.grasp.search`) or ``axis`` (the
+            mask-axis rule: closing directions through the pixel nearest the
+            centroid, minor axis first; sgcli before issue 25).
         threshold: multi-instance threshold: no candidate at or above it means
             "target not found" (``found`` False); None always takes the best.
         hubness: hubness reduction of the ranking (``sgcli.fewshot.ranking``):
@@ -196,7 +205,10 @@ class Pipeline:
         max_opening: float = DEFAULT_MAX_OPENING_M,
         finger_depth: float = DEFAULT_FINGER_DEPTH_M,
         hubness: str = "none",
+        grasp_rule: str = "search",
     ) -> None:
+        if grasp_rule not in GRASP_RULES:
+            raise ConfigError(f"unknown --grasp-rule {grasp_rule!r}; choose {' or '.join(GRASP_RULES)}")
         if not max_opening > 0:
             raise ConfigError(f"--max-opening must be > 0 metres, got {max_opening}")
         if not finger_depth >= 0:
@@ -213,6 +225,7 @@ class Pipeline:
         self.seed = seed
         self.max_opening = float(max_opening)
         self.finger_depth = float(finger_depth)
+        self.grasp_rule = grasp_rule
 
     def prototype(self, supports: list[SupportPicture]) -> np.ndarray:
         """(D,) unit prototype of the supports (the normalised mean of their raw features, as PMF)."""
@@ -254,7 +267,61 @@ class Pipeline:
             return np.stack([d.rect for d in decoded]), np.array([d.quality for d in decoded]), "heads"
         return mask_axis_grasps(mask), None, "mask-axis"
 
-    def grasp(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, supports: list[SupportPicture]) -> GraspResult:
+    def _searched(self, result: GraspResult, searched, frame: Frame, K: np.ndarray, mask: np.ndarray, plane) -> GraspResult:
+        """``result`` completed with the search's first grasp (or "not found": no part fits)."""
+        result.grasp_source = "mask-search"
+        if len(searched) == 0:
+            result.found = False
+            result.reason = _searched_reason(searched, self.max_opening)
+            return result
+        rect = searched.rects[0]
+        result.grasp_px, result.grasp_rank = rect, 0
+        camera = reproject(rect, frame.depth, K, plane=plane, heights=searched.levels[:1] if plane is not None else None)
+        if bool(camera.valid[0]):
+            result.surface_m = camera.position[0]
+            result.opening_m = float(searched.openings[0])
+            result.closing = camera.closing[0]
+            result.approach = camera.approach[0]
+            result.approach_source = "table-normal" if plane is not None else "optical-axis"
+            # the fingertips below the top of the part grasped: the surface at the grasp centre
+            # (without a table, the part's top above the local table around the mask)
+            if plane is not None:
+                top = float(plane.height(result.surface_m))
+                height = object_height(frame.depth, K, mask, plane)
+                result.object_height_m = float(height) if np.isfinite(height) else None
+                result.grasp_depth_m = grasp_depth(top, self.finger_depth)
+                result.position_m = lower_to_grasp_depth(result.surface_m, plane, top, result.grasp_depth_m)
+            else:
+                result.grasp_depth_m = grasp_depth(float(searched.tops[0]), self.finger_depth)
+                result.position_m = result.surface_m + result.grasp_depth_m * result.approach
+        return result
+
+    def first_grasp_on_mask(self, depth: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None):
+        """The first grasp of ``grasp_rule`` (no heads) on a given mask that fits the stroke:
+        (5,) pixels, or None when none fits (what :meth:`grasp` does after choosing a mask)."""
+        if self.grasp_rule == "search":
+            found = search_grasps(mask, depth, K, plane, self.max_opening, self.finger_depth)
+            return found.rects[0] if len(found) else None
+        height = object_height(depth, K, mask, plane) if plane is not None else float("nan")
+        heights = height if plane is not None and np.isfinite(height) else None
+        rects, camera = axis_grasps(mask_axis_grasps(mask), depth, K, mask, plane, heights)
+        fits = camera.valid & (camera.width <= self.max_opening)
+        return rects[int(np.flatnonzero(fits)[0])] if fits.any() else None
+
+    def proposed(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray) -> tuple[Proposals, Plane | None]:
+        """The kept candidates and the table plane of one frame, for :meth:`grasp`'s ``proposed``
+        (several targets in the same frame: the segmentator runs once)."""
+        K = check_frame(rgb, depth, K)
+        return self._propose(Frame("query", rgb, depth.astype(np.float32), np.zeros(rgb.shape[:2], np.int32), {}, K))
+
+    def grasp(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        K: np.ndarray,
+        supports: list[SupportPicture],
+        proposed: tuple[Proposals, Plane | None] | None = None,
+    ) -> GraspResult:
         """The grasp of the target in one frame.
 
         Args:
@@ -262,11 +329,12 @@ class Pipeline:
             depth: (H, W) float32 metres, NaN where invalid.
             K: (3, 3) camera intrinsics.
             supports: 1-5 pictures of the target with masks.
+            proposed: :meth:`proposed` of the same frame (None: computed here).
         """
         K = check_frame(rgb, depth, K)
         proto = self.prototype(supports)
         frame = Frame("query", rgb, depth.astype(np.float32), np.zeros(rgb.shape[:2], np.int32), {}, K)
-        candidates, plane = self._propose(frame)
+        candidates, plane = self._propose(frame) if proposed is None else proposed
         gripper = {"max_opening_m": self.max_opening, "finger_depth_m": self.finger_depth, "table_plane": plane}
         if len(candidates) == 0:
             return GraspResult(found=False, reason="no candidate mask left after the filter", **gripper)
@@ -294,18 +362,18 @@ class Pipeline:
             above_threshold=[int(i) for i in ranking.above],
             **gripper,
         )
+        if self.predictor is None and self.grasp_rule == "search":
+            searched = search_grasps(masks[chosen], frame.depth, K, plane, self.max_opening, self.finger_depth)
+            if searched.measured:  # with depth to measure on, the search decides (else the axis rule's pixels)
+                return self._searched(result, searched, frame, K, masks[chosen], plane)
         rects, qualities, result.grasp_source = self.ranked_grasps(frame, candidates, chosen, masks[chosen])
         height = object_height(frame.depth, K, masks[chosen], plane) if plane is not None else float("nan")
         known = plane is not None and np.isfinite(height)
         heights = height if known else None
-        camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
         if result.grasp_source == "mask-axis":
-            # Metric openings, then the alternatives to the minor axis narrowest first.
-            rects = metric_openings(rects, camera, frame.depth, K, masks[chosen], plane)
+            rects, camera = axis_grasps(rects, frame.depth, K, masks[chosen], plane, heights)
+        else:
             camera = reproject(rects, frame.depth, K, plane=plane, heights=heights)
-            widths = np.where(camera.valid, camera.width, np.inf)[1:]
-            order = np.concatenate([[0], 1 + np.argsort(widths, kind="stable")])
-            rects, camera = rects[order], camera.take(order)
         fits = camera.valid & (camera.width <= self.max_opening)
         if fits.any():
             pick = int(np.flatnonzero(fits)[0])
@@ -338,6 +406,33 @@ class Pipeline:
                 result.grasp_depth_m = 0.0
                 result.position_m = surface
         return result
+
+
+def axis_grasps(
+    rects: np.ndarray, depth: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, heights
+) -> tuple[np.ndarray, object]:
+    """The mask-axis rule's ranked grasps (:func:`~sgcli.grasp.decode.mask_axis_grasps`) with
+    metric openings, the alternatives to the minor axis narrowest first, and their camera frame."""
+    camera = reproject(rects, depth, K, plane=plane, heights=heights)
+    rects = metric_openings(rects, camera, depth, K, mask, plane)
+    camera = reproject(rects, depth, K, plane=plane, heights=heights)
+    widths = np.where(camera.valid, camera.width, np.inf)[1:]
+    order = np.concatenate([[0], 1 + np.argsort(widths, kind="stable")])
+    return rects[order], camera.take(order)
+
+
+def _searched_reason(searched, max_opening: float) -> str:
+    narrowest = (
+        f"narrowest opening {searched.narrowest_m:.3f} m"
+        if np.isfinite(searched.narrowest_m)
+        else "no closing line with antipodal contacts"
+    )
+    return (
+        f"no grasp of the target fits the gripper: every part of it opens wider than --max-opening "
+        f"{max_opening:.3f} m or leaves no room for a jaw or no antipodal contacts ({narrowest}; "
+        f"of {searched.lines} closing lines {searched.too_wide} too wide, {searched.blocked} blocked beside a jaw, "
+        f"{searched.slipping} off the contacts' friction cones)"
+    )
 
 
 def metric_openings(

@@ -57,13 +57,14 @@ def scene(synth_root, tmp_path_factory):
     return dataset, query, folder, supports, present, absent
 
 
-def test_api_finds_each_present_target(scene):
+@pytest.mark.parametrize("rule", ["axis", "search"])
+def test_api_finds_each_present_target(scene, rule):
     dataset, query, folder, supports, present, _ = scene
-    pipeline = Pipeline()  # classic + handcrafted, no heads: the mask's minor axis
+    pipeline = Pipeline(grasp_rule=rule)  # classic + handcrafted, no heads
     hits = 0
     for c in present:
         result = pipeline.grasp(query.rgb, query.depth, query.intrinsics, load_supports(supports[c]))
-        assert result.found and result.grasp_source == "mask-axis"
+        assert result.found and result.grasp_source == f"mask-{rule}"
         x, y = (int(round(v)) for v in result.grasp_px[:2])
         hits += bool(query.class_mask(c)[y, x])
         # The surface point is the pinhole back-projection of the pixel centre.
@@ -75,10 +76,13 @@ def test_api_finds_each_present_target(scene):
         assert result.approach_source == "table-normal" and result.table_plane is not None
         np.testing.assert_allclose(result.approach, -result.table_plane.normal)
         assert abs(result.approach @ result.closing) < 1e-9
-        # The grasp point: grasp_depth_m below the object's top along the approach.
-        plane, top = result.table_plane, result.object_height_m
-        assert result.grasp_depth_m == pytest.approx(min(top / 2, 0.03))
-        assert plane.height(result.position_m) == pytest.approx(top - result.grasp_depth_m)
+        # The grasp point: grasp_depth_m below the object's top along the approach (the search:
+        # below the top of the part it grasps, the surface at the centre within depth noise).
+        plane = result.table_plane
+        top = result.object_height_m if rule == "axis" else float(plane.height(result.surface_m))
+        tolerance = 1e-6
+        assert result.grasp_depth_m == pytest.approx(min(top / 2, 0.03), abs=tolerance)
+        assert plane.height(result.position_m) == pytest.approx(top - result.grasp_depth_m, abs=tolerance)
         np.testing.assert_allclose(np.cross(result.position_m - result.surface_m, result.approach), 0, atol=1e-9)
         assert len(result.candidates) >= 1
     print(f"grasp on the target for {hits} of {len(present)} classes")
@@ -192,39 +196,50 @@ def tilted():
     return rgb, depth, cross, box
 
 
-def test_approach_along_the_table_normal_and_grasp_depth(tilted):
+@pytest.mark.parametrize("rule", ["axis", "search"])
+def test_approach_along_the_table_normal_and_grasp_depth(tilted, rule):
     from tests.geometry.test_approach import NORMAL, K
 
     rgb, depth, _, box = tilted
     for finger_depth, below in ((0.03, 0.03), (0.05, 0.04)):  # min(height / 2, finger_depth)
-        result = Pipeline(finger_depth=finger_depth).grasp(rgb, depth, K, [SupportPicture(rgb, box)])
+        pipeline = Pipeline(finger_depth=finger_depth, grasp_rule=rule)
+        result = pipeline.grasp(rgb, depth, K, [SupportPicture(rgb, box)])
         assert result.found and result.grasp_rank == 0 and result.reason is None
         assert result.approach_source == "table-normal"
         np.testing.assert_allclose(result.table_plane.normal, NORMAL, atol=1e-4)
         np.testing.assert_allclose(result.approach, -NORMAL, atol=1e-4)  # down onto the table
         assert abs(result.approach @ result.closing) < 1e-9
         assert result.object_height_m == pytest.approx(0.08, abs=1e-4)
-        assert result.grasp_depth_m == pytest.approx(below)
-        assert result.table_plane.height(result.position_m) == pytest.approx(0.08 - below, abs=1e-4)
-        assert (result.position_m - result.surface_m) @ result.approach == pytest.approx(below, abs=1e-4)
+        # the axis rule: below the object's top; the search: below the surface at its centre
+        top = 0.08 if rule == "axis" else float(result.table_plane.height(result.surface_m))
+        assert top == pytest.approx(0.08, abs=5e-4)
+        assert result.grasp_depth_m == pytest.approx(below, abs=1e-4 if rule == "axis" else 5e-4)
+        assert result.table_plane.height(result.position_m) == pytest.approx(top - result.grasp_depth_m, abs=1e-4)
+        assert (result.position_m - result.surface_m) @ result.approach == pytest.approx(result.grasp_depth_m, abs=1e-4)
         data = result.to_json()["camera_frame"]
-        assert data["approach_source"] == "table-normal" and data["grasp_depth_m"] == pytest.approx(below)
+        assert data["approach_source"] == "table-normal" and data["grasp_depth_m"] == pytest.approx(result.grasp_depth_m)
     plane = result.to_json()["table_plane"]
     assert set(plane) == {"normal", "offset_m", "inliers", "tilt_deg"}
     print(f"\ntilted table: approach {math.degrees(math.acos(result.approach[2])):.2f} deg off the optical axis")
 
 
-def test_no_plane_falls_back_to_the_optical_axis(tilted):
+@pytest.mark.parametrize("rule", ["axis", "search"])
+def test_no_plane_falls_back_to_the_optical_axis(tilted, rule):
     from sgcli.segment.candidate_filter import FilterConfig
     from tests.geometry.test_approach import K
 
     rgb, depth, _, box = tilted
-    result = Pipeline(filter_config=FilterConfig(enabled=False)).grasp(rgb, depth, K, [SupportPicture(rgb, box)])
+    pipeline = Pipeline(filter_config=FilterConfig(enabled=False), grasp_rule=rule)
+    result = pipeline.grasp(rgb, depth, K, [SupportPicture(rgb, box)])
     assert result.found and result.table_plane is None
     assert result.approach_source == "optical-axis" and result.approach.tolist() == [0.0, 0.0, 1.0]
-    assert result.closing[2] == 0.0
-    assert result.grasp_depth_m == 0.0 and result.object_height_m is None  # no table: the height is unknown
-    np.testing.assert_array_equal(result.position_m, result.surface_m)
+    assert result.closing[2] == 0.0 and result.object_height_m is None
+    if rule == "axis":  # no table: the height is unknown, the grasp point stays on the surface
+        assert result.grasp_depth_m == 0.0
+        np.testing.assert_array_equal(result.position_m, result.surface_m)
+    else:  # the search measures the part's top above the local table around the mask
+        assert result.grasp_depth_m == pytest.approx(0.03)
+        np.testing.assert_allclose(result.position_m, result.surface_m + [0, 0, 0.03])
     data = result.to_json()
     assert data["table_plane"] is None and data["camera_frame"]["approach_source"] == "optical-axis"
 
@@ -234,9 +249,9 @@ def test_stroke_takes_the_next_best_mask_axis_grasp(tilted):
 
     rgb, depth, cross, _ = tilted
     support = [SupportPicture(rgb, cross)]
-    wide = Pipeline(max_opening=0.25).grasp(rgb, depth, K, support)
+    wide = Pipeline(max_opening=0.25, grasp_rule="axis").grasp(rgb, depth, K, support)
     assert wide.found and wide.grasp_rank == 0 and wide.skipped == []  # across the minor axis: 19 cm
-    narrow = Pipeline().grasp(rgb, depth, K, support)  # the Franka's 8 cm
+    narrow = Pipeline(grasp_rule="axis").grasp(rgb, depth, K, support)  # the Franka's 8 cm
     assert narrow.found and narrow.grasp_rank >= 1
     assert narrow.opening_m <= 0.08 < wide.opening_m
     assert [s["rank"] for s in narrow.skipped] == list(range(narrow.grasp_rank))
@@ -247,7 +262,7 @@ def test_stroke_takes_the_next_best_mask_axis_grasp(tilted):
 
     again = reproject(narrow.grasp_px, depth, K, plane=narrow.table_plane, heights=narrow.object_height_m)
     assert again.width[0] == pytest.approx(narrow.opening_m, rel=1e-9)
-    none = Pipeline(max_opening=0.02).grasp(rgb, depth, K, support)
+    none = Pipeline(max_opening=0.02, grasp_rule="axis").grasp(rgb, depth, K, support)
     assert not none.found and none.grasp_px is None and "--max-opening 0.020" in none.reason
     assert none.to_json()["reason"] == none.reason and len(none.skipped) == 12
     print(f"\ncross: minor axis opens {wide.opening_m:.3f} m; with an 8 cm stroke grasp {narrow.grasp_rank} "
@@ -322,18 +337,27 @@ def test_cli_stroke_exit_3_with_a_reason(tilted, tmp_path):
     assert result.exit_code == 3, result.output
     data = json.loads(out.read_text())
     assert data["found"] is False and "wider than --max-opening 0.020 m" in data["reason"]
+    assert data["grasp_source"] == "mask-search" and "closing lines" in data["reason"]  # the search's counts
     assert data["gripper"] == {"max_opening_m": 0.02, "finger_depth_m": 0.03}
     (line,) = result.output.strip().splitlines()  # one line
     assert line.startswith("not found: no grasp of the target fits the gripper")
-    result = invoke(*base, "--finger-depth", 0.01)
+    result = invoke(*base, "--finger-depth", 0.01, "--grasp-rule", "axis")
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
     assert data["grasp_rank"] >= 1 and data["camera_frame"]["opening_m"] <= 0.08
     assert data["camera_frame"]["grasp_depth_m"] == pytest.approx(0.01)
     assert data["camera_frame"]["approach_source"] == "table-normal"
     assert "ranked grasp" in result.output
+    # the search (the default) takes an arm of the cross at once: its first grasp fits
+    result = invoke(*base, "--finger-depth", 0.01)
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["grasp_source"] == "mask-search" and data["grasp_rank"] == 0
+    assert data["camera_frame"]["opening_m"] <= 0.08
     result = invoke(*base, "--max-opening", -1)
     assert result.exit_code == 2 and "--max-opening must be > 0" in result.output
+    result = invoke(*base, "--grasp-rule", "centre")
+    assert result.exit_code == 2 and "--grasp-rule" in result.output
 
 
 def test_pipeline_hubness_is_validated_and_kept():

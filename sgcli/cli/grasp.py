@@ -38,7 +38,8 @@ def grasp(
     overlay: Annotated[Path | None, typer.Option(help="Also write a PNG of the decision.")] = None,
     segmentator: SegmentatorOpt = "classic",
     embedder: EmbedderOpt = "handcrafted",
-    heads: Annotated[Path | None, typer.Option(help="Heads checkpoint (without: the mask's minor axis).")] = None,
+    heads: Annotated[Path | None, typer.Option(help="Heads checkpoint (without: --grasp-rule).")] = None,
+    grasp_rule: Annotated[str, typer.Option(help="Without heads: search (every part of the mask) or axis (through its centre).", metavar="<search|axis>")] = "search",
     threshold: Annotated[float | None, typer.Option(help="Similarity below which the target is 'not found' (exit 3).")] = None,
     hubness: HubnessOpt = "none",
     max_opening: Annotated[float, typer.Option(help="Gripper stroke in metres: wider grasps are passed over for the next-best (none fits: exit 3).")] = 0.08,
@@ -82,6 +83,7 @@ def grasp(
         max_opening=max_opening,
         finger_depth=finger_depth,
         hubness=hubness,
+        grasp_rule=grasp_rule,
     )
     result = pipeline.grasp(image, depth_m, K, supports)
     payload = json.dumps(result.to_json(), indent=2)
