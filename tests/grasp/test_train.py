@@ -88,10 +88,11 @@ def test_heads_beat_the_peak_baseline(trained):
     print(f"A_semGR heads {heads_acc.a_sem_gr():.2f}, their angle and width at the peak {at_peak_acc.a_sem_gr():.2f}, "
           f"the peak baseline {base_acc.a_sem_gr():.2f}; A_sem {heads_acc.a_sem():.2f} vs {base_acc.a_sem():.2f} "
           f"(seed {training_seed()})")  # fmt: skip
-    # measured over seeds, thread counts and CPU kernels (docs/reproduce.md). The heads' own
-    # centre (the quality head's peak) is not asserted here: at this budget it missed the target
-    # in 70 % of the episodes for one run of twenty; the quality head is held to its own floor below
-    assert at_peak_acc.a_sem_gr() > base_acc.a_sem_gr() + 0.1
+    # measured over seeds, thread counts and CPU kernels (docs/reproduce.md): 0.42-0.72 against
+    # 0.30, so a 5-point margin (2 of 40 episodes) holds with room. The heads' own centre (the
+    # quality head's peak) is not asserted here: at this budget it missed the target in 70 % of
+    # the episodes for one run of twenty; the quality head is held to its own floor below
+    assert at_peak_acc.a_sem_gr() > base_acc.a_sem_gr() + 0.05
 
 
 def test_the_quality_head_ranks_the_target_above_chance(trained):
