@@ -32,17 +32,22 @@ def training_seed() -> int:
     return int(os.environ.get("SGCLI_TEST_SEED", "0"))
 
 
+def _torch_threads(n: int):
+    """Set torch's intra-op thread count for a fixture's life, then restore it."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(n)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def training_threads():
     """The torch thread count of a module that trains: ``OMP_NUM_THREADS`` when set (the
     learning tests' floors are measured at 1 and 2), else one (a busy 2-core runner starves a
     thread pool)."""
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS") or 1))
-    yield
-    torch.set_num_threads(threads)
+    yield from _torch_threads(int(os.environ.get("OMP_NUM_THREADS") or 1))
 
 
 @pytest.fixture(scope="module")
@@ -52,24 +57,17 @@ def reproducible_torch():
     algorithms (an op without one raises instead of differing from run to run)."""
     import torch
 
-    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(1)
+    deterministic = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True)
-    yield
+    yield from _torch_threads(1)
     torch.use_deterministic_algorithms(deterministic)
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
 def one_thread():
     """One intra-op torch thread for a module: its tensors are small, and a busy 2-core runner
     starves a thread pool (seen: 42 s instead of 12 s)."""
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+    yield from _torch_threads(1)
 
 
 @pytest.fixture(scope="session")

@@ -39,7 +39,7 @@ bottle) then has no grasp that fits. :func:`search_grasps` tries every part:
    step in depth inside the mask, e.g. a bowl's rim, the step is taken as
    square to the jaw). A chord across a disc's edge slips and is dropped.
 6. **Score** (lower first), three terms, each about 0..1:
-   ``opening / max_opening`` (narrower first) ``+ axis_weight * d / r``
+   ``opening_weight * opening / max_opening`` (narrower first) ``+ axis_weight * d / r``
    (``d`` the centre's distance to the object's major principal axis, ``r``
    the radius of a disc of the mask's area: a grasp near the axis holds the
    object's mass between the jaws) ``+ contact_weight * (1 - min(cos a, cos b))``
@@ -77,6 +77,7 @@ class SearchConfig:
     finger_width_m: float = 0.01
     pad_width_m: float = 0.01
     depth_noise_m: float = 0.002
+    opening_weight: float = 1.0
     axis_weight: float = 0.5
     contact_weight: float = 1.0
     friction: float = 1.0
@@ -125,10 +126,9 @@ class SearchResult:
 def elevation_map(depth: np.ndarray, K: np.ndarray, plane: Plane | None, mask: np.ndarray) -> np.ndarray:
     """(H, W) metres above the table (NaN without depth): the plane's height, or without a
     plane the depth below the median of a ring 5-20 px around the mask."""
-    h, w = depth.shape
-    ys, xs = np.mgrid[0:h, 0:w]
     z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float64)
     if plane is not None:
+        ys, xs = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
         k_inv = np.linalg.inv(K)
         rays = np.stack([xs, ys, np.ones_like(xs)], axis=-1).astype(np.float64) @ k_inv.T
         return plane.height(z[..., None] * rays)
@@ -192,7 +192,6 @@ def search_grasps(
     max_opening: float,
     finger_depth: float = 0.03,
     config: SearchConfig | None = None,
-    opening_weight: float = 1.0,
 ) -> SearchResult:
     """Ranked grasps over the whole mask that fit a stroke of ``max_opening`` metres (module docstring).
 
@@ -218,7 +217,7 @@ def search_grasps(
     room_far = int(math.ceil((cfg.clearance_m / 2 + cfg.finger_width_m) * px_per_m)) + 1
     reach = half_span + room_far
 
-    # centres with depth; the part's top there (the median of its 5x5 neighbourhood's valid
+    # centres with depth; the part's top there (the mean of its 5x5 neighbourhood's valid
     # elevations on the mask) and the grasp level below it
     centres = _centres(mask & np.isfinite(elevation), cfg.max_centres)
     local = cv2.blur(np.where(mask & np.isfinite(elevation), elevation, 0).astype(np.float32), (5, 5))
@@ -311,7 +310,7 @@ def search_grasps(
     narrowest = float(np.min(opening[holding])) if holding.any() else float("nan")
     good = fits & ~blocked & antipodal
 
-    score = opening_weight * opening / max_opening + cfg.axis_weight * axis_d + cfg.contact_weight * contact
+    score = cfg.opening_weight * opening / max_opening + cfg.axis_weight * axis_d + cfg.contact_weight * contact
 
     order = [int(i) for i in np.argsort(np.where(good, score, np.inf), kind="stable") if good[i]]
     kept: list[int] = []

@@ -178,9 +178,8 @@ def test_the_angle_head_turns_with_the_object(box_heads):
 def test_an_untrained_head_fails_the_floors():
     # the floors can fail: the same measure on the heads before any step
     torch.manual_seed(training_seed())
-    with mock.patch.dict(PRESETS, {"tiny": TINY}):
-        untrained = HeadsCheckpoint(TINY, Bins(width_max=150.0, width_unit="mm"), "boxes", "gt")
-        untrained.state["angle"] = untrained.model("angle").state_dict()  # one network for every call
+    untrained = HeadsCheckpoint(TINY, Bins(width_max=150.0, width_unit="mm"), "boxes", "gt")
+    untrained.state["angle"] = untrained.model("angle").state_dict()  # one network for every call
     right, turned = held_out_shares(untrained)
     print(f"untrained: right {right:.3f}, turned {turned:.3f}")
     assert right < RIGHT_FLOOR and turned < TURNED_FLOOR, (right, turned)

@@ -82,18 +82,14 @@ def labelled_frames(realdata: Path) -> list[LabelledFrame]:
     return frames
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 0.0
-
-
-def best_ious(frame: Frame, masks: np.ndarray) -> dict[int, float]:
-    """Each instance's best IoU with a kept candidate."""
-    out = {}
-    for i in sorted(set(np.unique(frame.instances).tolist()) - {0}):
-        truth = frame.instances == i
-        out[i] = max((_iou(m, truth) for m in masks), default=0.0)
-    return out
+def best_ious(frame: Frame, rles: list[dict]) -> dict[int, float]:
+    """Each instance's best IoU with a kept candidate (COCO RLEs)."""
+    ids = sorted(set(np.unique(frame.instances).tolist()) - {0})
+    if not rles:
+        return dict.fromkeys(ids, 0.0)
+    truth = rle_utils.encode(np.stack([frame.instances == i for i in ids]))
+    best = rle_utils.iou_matrix(rles, truth).max(axis=0)
+    return {i: float(b) for i, b in zip(ids, best)}
 
 
 def support_for(frames: list[LabelledFrame], at: int, instance: int) -> tuple[SupportPicture, str]:
@@ -157,16 +153,15 @@ def run_frames(frames: list[LabelledFrame], pipeline, max_opening: float = 0.08)
         proposed = pipeline.proposed(f.rgb, f.depth, f.intrinsics)
         propose_seconds = time.perf_counter() - started
         candidates, plane = proposed
-        masks = rle_utils.decode(candidates.rles) if len(candidates) else np.zeros((0, *f.instances.shape), bool)
-        ious = best_ious(f, masks)
+        ious = best_ious(f, list(candidates.rles))
         fr = FrameResult(lf.key, len(candidates), propose_seconds)
         for instance in sorted(lf.identity):
             support, source = support_for(frames, at, instance)
             started = time.perf_counter()
             result = pipeline.grasp(f.rgb, f.depth, f.intrinsics, [support], proposed=proposed)
             seconds = time.perf_counter() - started
-            truth = f.instances == instance
-            chosen = rle_utils.decode_one(result.mask_rle) if result.mask_rle is not None else None
+            truth = rle_utils.encode((f.instances == instance)[None])
+            chosen_iou = float(rle_utils.iou_matrix([result.mask_rle], truth)[0, 0]) if result.mask_rle else 0.0
             gt = f.grasps.rects[f.grasps.instance_ids == instance]
             refused = result.reason is not None and "fits the gripper" in result.reason
             hit = None
@@ -174,7 +169,7 @@ def run_frames(frames: list[LabelledFrame], pipeline, max_opening: float = 0.08)
                 hit = result.grasp_px is not None and not refused and grasp_hits(result.grasp_px, gt)[1]
             fr.objects.append(ObjectResult(
                 lf.key, instance, lf.identity[instance], source, ious[instance],
-                _iou(chosen, truth) if chosen is not None else 0.0, result.found, refused, bool(len(gt)), hit,
+                chosen_iou, result.found, refused, bool(len(gt)), hit,
                 narrowest_label_m(f, instance, plane) if len(gt) else float("nan"), seconds,
             ))  # fmt: skip
         results.append(fr)
