@@ -48,7 +48,7 @@ def check_number(
 
     The requests of the stages and the readers call this, so the library refuses what the CLI
     would (``None`` means "not given" and passes). ``minimum``/``maximum`` are inclusive bounds,
-    ``above``/``below`` exclusive ones; NaN is always refused.
+    ``above``/``below`` exclusive ones; NaN and infinity are always refused.
     """
     import math
 
@@ -69,7 +69,7 @@ def check_number(
     except (TypeError, ValueError):
         raise ConfigError(f"{option} {value!r}: must be {wanted}") from None
     ok = (
-        not math.isnan(number)
+        math.isfinite(number)
         and (not integer or number == int(number))
         and (minimum is None or number >= minimum)
         and (above is None or number > above)

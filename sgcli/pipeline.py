@@ -10,7 +10,8 @@ For a robot (docs/api.md): the approach is the table's normal (fitted on the
 plane proposal's depth; the optical axis when no plane is found), the grasp
 must fit the gripper's stroke ``max_opening`` (else the next-best ranked
 grasp that fits, else "not found" with a reason), and the grasp point lies
-``min(height / 2, finger_depth)`` below the object's top.
+``min(height / 2, finger_depth)`` below the object's top. ``found`` means a grasp in metres:
+a target without valid depth at its grasps is "not found" too, with its reason.
 
     from sgcli import Pipeline, load_supports
     pipeline = Pipeline(segmentator="classic", embedder="handcrafted", heads="heads-cpu.pt")
@@ -73,7 +74,8 @@ class GraspResult:
         similarity: the chosen candidate's cosine similarity to the prototype.
         mask_rle: the chosen mask (COCO RLE), or None.
         position_m, opening_m, closing, approach: the grasp in the camera frame
-            (metres; unit vectors), None without valid depth at the centre.
+            (metres; unit vectors); set whenever ``found`` (a target whose grasps have no
+            valid depth is not found: no grasp in metres, no grasp).
             ``position_m`` is the grasp point, ``grasp_depth_m`` below the
             object's top along the approach; ``surface_m`` the depth at the
             grasp centre (the top surface there).
@@ -182,7 +184,8 @@ class Pipeline:
             ``none`` (the paper's cosine, default), ``centre`` or ``csls``.
         max_opening: the gripper's stroke in metres (default 0.08, the Franka
             hand): the best ranked grasp that opens no wider is returned; none
-            fits -> ``found`` False with a ``reason``.
+            fits -> ``found`` False with a ``reason``. So does a target none of whose
+            grasps has valid depth (no grasp in metres).
         finger_depth: metres the fingertips may reach below the object's top
             (default 0.03); the grasp point lies ``min(height / 2, finger_depth)``
             below the top.
@@ -277,23 +280,24 @@ class Pipeline:
         rect = searched.rects[0]
         result.grasp_px, result.grasp_rank = rect, 0
         camera = reproject(rect, frame.depth, K, plane=plane, heights=searched.levels[:1] if plane is not None else None)
-        if bool(camera.valid[0]):
-            result.surface_m = camera.position[0]
-            result.opening_m = float(searched.openings[0])
-            result.closing = camera.closing[0]
-            result.approach = camera.approach[0]
-            result.approach_source = "table-normal" if plane is not None else "optical-axis"
-            # the fingertips below the top of the part grasped: the surface at the grasp centre
-            # (without a table, the part's top above the local table around the mask)
-            if plane is not None:
-                top = float(plane.height(result.surface_m))
-                height = object_height(frame.depth, K, mask, plane)
-                result.object_height_m = float(height) if np.isfinite(height) else None
-                result.grasp_depth_m = grasp_depth(top, self.finger_depth)
-                result.position_m = lower_to_grasp_depth(result.surface_m, plane, top, result.grasp_depth_m)
-            else:
-                result.grasp_depth_m = grasp_depth(float(searched.tops[0]), self.finger_depth)
-                result.position_m = result.surface_m + result.grasp_depth_m * result.approach
+        if not bool(camera.valid[0]):
+            return _without_depth(result, _skipped(camera, 1))
+        result.surface_m = camera.position[0]
+        result.opening_m = float(searched.openings[0])
+        result.closing = camera.closing[0]
+        result.approach = camera.approach[0]
+        result.approach_source = "table-normal" if plane is not None else "optical-axis"
+        # the fingertips below the top of the part grasped: the surface at the grasp centre
+        # (without a table, the part's top above the local table around the mask)
+        if plane is not None:
+            top = float(plane.height(result.surface_m))
+            height = object_height(frame.depth, K, mask, plane)
+            result.object_height_m = float(height) if np.isfinite(height) else None
+            result.grasp_depth_m = grasp_depth(top, self.finger_depth)
+            result.position_m = lower_to_grasp_depth(result.surface_m, plane, top, result.grasp_depth_m)
+        else:
+            result.grasp_depth_m = grasp_depth(float(searched.tops[0]), self.finger_depth)
+            result.position_m = result.surface_m + result.grasp_depth_m * result.approach
         return result
 
     def first_grasp_on_mask(self, depth: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None):
@@ -378,7 +382,7 @@ class Pipeline:
         if fits.any():
             pick = int(np.flatnonzero(fits)[0])
         elif not camera.valid.any():
-            pick = 0  # no depth anywhere near the grasps: the best grasp in pixels, no camera frame
+            return _without_depth(result, _skipped(camera, len(rects)))
         else:
             narrowest = float(np.nanmin(camera.width))
             result.found = False
@@ -391,20 +395,20 @@ class Pipeline:
         result.skipped = _skipped(camera, pick)
         result.grasp_px, result.grasp_rank = rects[pick], pick
         result.quality = None if qualities is None else float(qualities[pick])
-        if bool(camera.valid[pick]):
-            surface = camera.position[pick]
-            result.surface_m = surface
-            result.opening_m = float(camera.width[pick])
-            result.closing = camera.closing[pick]
-            result.approach = camera.approach[pick]
-            result.approach_source = "table-normal" if plane is not None else "optical-axis"
-            if known:
-                result.object_height_m = float(height)
-                result.grasp_depth_m = grasp_depth(height, self.finger_depth)
-                result.position_m = lower_to_grasp_depth(surface, plane, height, result.grasp_depth_m)
-            else:  # no table: the height is unknown, the grasp point stays on the surface
-                result.grasp_depth_m = 0.0
-                result.position_m = surface
+        # pick fits, so it has depth: the grasp in the camera frame
+        surface = camera.position[pick]
+        result.surface_m = surface
+        result.opening_m = float(camera.width[pick])
+        result.closing = camera.closing[pick]
+        result.approach = camera.approach[pick]
+        result.approach_source = "table-normal" if plane is not None else "optical-axis"
+        if known:
+            result.object_height_m = float(height)
+            result.grasp_depth_m = grasp_depth(height, self.finger_depth)
+            result.position_m = lower_to_grasp_depth(surface, plane, height, result.grasp_depth_m)
+        else:  # no table: the height is unknown, the grasp point stays on the surface
+            result.grasp_depth_m = 0.0
+            result.position_m = surface
         return result
 
 
@@ -419,6 +423,18 @@ def axis_grasps(
     widths = np.where(camera.valid, camera.width, np.inf)[1:]
     order = np.concatenate([[0], 1 + np.argsort(widths, kind="stable")])
     return rects[order], camera.take(order)
+
+
+def _without_depth(result: GraspResult, skipped: list[dict]) -> GraspResult:
+    """``result`` as "not found": the target was chosen, but none of its ranked grasps has valid
+    depth near its centre, so none can be given in metres (a robot gets no grasp, exit 3)."""
+    which = "the target's grasp" if len(skipped) == 1 else f"any of the target's {len(skipped)} ranked grasps"
+    result.found, result.grasp_px, result.grasp_rank, result.skipped = False, None, None, skipped
+    result.reason = (
+        f"no valid depth at the centre of {which} (0 or NaN there), so no grasp in metres; "
+        "check that the depth image is registered to the colour image and covers the target"
+    )
+    return result
 
 
 def _searched_reason(searched, max_opening: float) -> str:

@@ -25,7 +25,7 @@ import numpy as np
 from sgcli.datasets.imageio import decode_image, read_rgb, write_png
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.segment.grabcut import grabcut_foreground
-from sgcli.store.atomic import check_writable
+from sgcli.store.atomic import atomic_write_text, check_writable
 from sgcli.structures.supports import SupportPicture
 
 
@@ -148,12 +148,16 @@ def add_support(
     except OSError as exc:
         raise SgcliError(f"{folder}: cannot create the support set here ({exc}); pass a writable --supports-dir") from None
     n = len(index["pictures"])
-    write_png(folder / f"{n:03d}.png", rgb)
-    write_png(folder / f"{n:03d}.mask.png", target.astype(np.uint8) * 255)
-    index["pictures"].append({"image": f"{n:03d}.png", "mask": f"{n:03d}.mask.png", "source": source, "from": str(image)})
-    tmp = index_path.with_name("support.json.tmp")
-    tmp.write_text(json.dumps(index, indent=2))
-    os.replace(tmp, index_path)
+    written = [folder / f"{n:03d}.png", folder / f"{n:03d}.mask.png"]
+    try:
+        write_png(written[0], rgb)
+        write_png(written[1], target.astype(np.uint8) * 255)
+        index["pictures"].append({"image": written[0].name, "mask": written[1].name, "source": source, "from": str(image)})
+        atomic_write_text(index_path, json.dumps(index, indent=2))
+    except SgcliError:  # a full disk: the set stays as it was, no picture outside its index
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
     return folder
 
 

@@ -360,6 +360,41 @@ def test_cli_stroke_exit_3_with_a_reason(tilted, tmp_path):
     assert result.exit_code == 2 and "--grasp-rule" in result.output
 
 
+def test_cli_no_valid_depth_at_the_grasps_exit_3_with_a_reason(tilted, tmp_path):
+    """The target is found, but the depth is invalid (a hole, as over a shiny label) where every
+    ranked grasp is centred: no grasp in metres, so no success (issue 28 item 2)."""
+    from tests.geometry.test_approach import K
+
+    rgb, depth, cross, _ = tilted
+    ys, xs = np.nonzero(cross)
+    rows, cols = np.mgrid[: depth.shape[0], : depth.shape[1]]
+    holed = depth.copy()
+    holed[(rows - ys.mean()) ** 2 + (cols - xs.mean()) ** 2 <= 8**2] = np.nan  # the axis rule's centre
+    write_png(tmp_path / "rgb.png", rgb)
+    np.save(tmp_path / "depth.npy", holed)
+    (tmp_path / "K.json").write_text(json.dumps({"K": K.tolist()}))
+    write_png(tmp_path / "mask.png", cross.astype(np.uint8) * 255)
+    out = tmp_path / "g.json"
+    result = invoke("grasp", "--rgb", tmp_path / "rgb.png", "--depth", tmp_path / "depth.npy", "--intrinsics",
+                    tmp_path / "K.json", "--support", f"{tmp_path / 'rgb.png'}:{tmp_path / 'mask.png'}",
+                    "--grasp-rule", "axis", "--out", out)  # fmt: skip
+    assert result.exit_code == 3, result.output
+    data = json.loads(out.read_text())
+    assert data["found"] is False and data["camera_frame"] is None and data["grasp_px"] is None
+    assert data["reason"].startswith("no valid depth at the centre of any of the target's 12 ranked grasps")
+    assert data["mask_rle"] is not None and data["similarity"] is not None  # the target was chosen
+    assert [s["why"] for s in data["skipped"]] == ["no valid depth"] * 12
+    (line,) = result.output.strip().splitlines()
+    assert line.startswith("not found: no valid depth at the centre")
+    # the same frame with its depth whole: a grasp in metres, exit 0
+    np.save(tmp_path / "depth.npy", depth)
+    result = invoke("grasp", "--rgb", tmp_path / "rgb.png", "--depth", tmp_path / "depth.npy", "--intrinsics",
+                    tmp_path / "K.json", "--support", f"{tmp_path / 'rgb.png'}:{tmp_path / 'mask.png'}",
+                    "--grasp-rule", "axis", "--out", out)  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert len(json.loads(out.read_text())["camera_frame"]["position_m"]) == 3
+
+
 def test_pipeline_hubness_is_validated_and_kept():
     from sgcli.errors import ConfigError
     from sgcli.pipeline import Pipeline

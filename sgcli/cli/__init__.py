@@ -15,11 +15,13 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+import typer.core
 from rich.markup import escape
-from typer.core import TyperCommand, TyperGroup
+from typer.core import TyperCommand
 
 from sgcli import __version__
 from sgcli.cli._console import err_console, state
+from sgcli.cli._help import HelpCommand, HelpGroup, use_help
 from sgcli.errors import SgcliError, SgcliWarning
 
 
@@ -32,6 +34,15 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 _default_showwarning = warnings.showwarning
+
+def _usage_errors() -> tuple[type, ...]:
+    """click's UsageError as Typer raises it: Typer 0.29 parses with its own copy of click
+    (``typer.core._click``), earlier versions with click itself (``typer.core.click``)."""
+    modules = [getattr(typer.core, "_click", None), getattr(typer.core, "click", None)]
+    return tuple({m.exceptions.UsageError for m in modules if m is not None})
+
+
+_USAGE_ERRORS = _usage_errors()
 
 #: the commands in the order ``--help`` lists them: name -> (module in sgcli.cli, attribute),
 #: the attribute a command function or a ``typer.Typer`` of subcommands. A command's module
@@ -52,8 +63,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class _Group(TyperGroup):
-    """The top-level group: loads a command's module on first use; one-line errors."""
+class _Group(HelpGroup):
+    """The top-level group: loads a command's module on first use; one-line errors; the
+    help of :mod:`sgcli.cli._help` for it and every command."""
 
     _listing = False  # formatting the command list: help texts only, nothing imported
 
@@ -69,6 +81,18 @@ class _Group(TyperGroup):
             err_console.print(
                 f"[bold red]error:[/] {escape(str(exc))}", markup=True, highlight=False, soft_wrap=True
             )
+            raise typer.Exit(exc.exit_code) from None
+        except _USAGE_ERRORS as exc:
+            # a value of the wrong type (-n 1.5), a missing argument, an unknown option: one line,
+            # as every other refusal, not Typer's boxed usage
+            if state.debug or not exc.format_message().strip():
+                raise  # (no message: a group called bare, whose help click prints)
+            where = exc.ctx.command_path if exc.ctx is not None else "sgcli"
+            message = " ".join(exc.format_message().split())
+            err_console.print(
+                f"[bold red]error:[/] {escape(message)} (see `{escape(where)} --help`)",
+                markup=True, highlight=False, soft_wrap=True,
+            )  # fmt: skip
             raise typer.Exit(exc.exit_code) from None
         except MemoryError:
             if state.debug:
@@ -114,10 +138,10 @@ def _load_command(name: str, module_name: str, attribute: str):
     """The click command of ``sgcli.cli.<module_name>.<attribute>``, named ``name``."""
     target = getattr(importlib.import_module(f"sgcli.cli.{module_name}"), attribute)
     if isinstance(target, typer.Typer):
-        command = typer.main.get_group(target)
+        command = use_help(typer.main.get_group(target))
     else:
         single = typer.Typer(rich_markup_mode="rich", add_completion=False)
-        single.command(name)(target)
+        single.command(name, cls=HelpCommand)(target)
         command = typer.main.get_command(single)
     command.name = name
     return command

@@ -52,6 +52,9 @@ PROGRESS_SECONDS_ENV = "SGCLI_PROGRESS_SECONDS"
 PROGRESS_PERCENT_ENV = "SGCLI_PROGRESS_PERCENT"
 DEFAULT_PROGRESS_SECONDS = 10.0
 DEFAULT_PROGRESS_PERCENT = 10.0
+#: a pass that may well be quick (indexing labels a cache mostly holds) shows its progress only
+#: once it has taken this long: 18 frames indexed in 0.04 s need no ten lines
+QUICK_PASS_SECONDS = 1.0
 
 
 def _positive_env(name: str, default: float) -> float:
@@ -97,12 +100,16 @@ class _Lines:
 
     A pass starts when the command opens the progress (or where the previous pass ended: evaluate
     makes one per fold and shot count), one item before its first report, so that a resumed
-    run's rate counts only its own work."""
+    run's rate counts only its own work. Nothing is printed in the first ``delay`` seconds
+    after the progress opens (a pass done by then shows no line at all)."""
 
-    def __init__(self, description: str, seconds: float, percent: float, clock=time.monotonic) -> None:
+    def __init__(
+        self, description: str, seconds: float, percent: float, clock=time.monotonic, delay: float = 0.0
+    ) -> None:
         self.description, self.seconds, self.percent, self.clock = description, seconds, percent, clock
         self.current: _Pass | None = None
-        self.last_time = clock()
+        self.last_time = self.opened = clock()
+        self.delay = delay
 
     def __call__(self, done: int, total: int, note: str | None = None) -> None:
         if total <= 0:
@@ -115,7 +122,7 @@ class _Lines:
         step = self._step(done, total)
         due = done >= total > self.last_done or step > self.last_step or now - self.last_line >= self.seconds
         self.last_done, self.last_time = done, now
-        if not due:
+        if not due or now - self.opened < self.delay:
             return
         self.last_line, self.last_step = now, step
         label = self.description if note is None else f"{self.description} {note}"
@@ -127,16 +134,21 @@ class _Lines:
 
 class _Bar:
     """A rich bar with rate and ETA, opened at the first report of some work (so none is drawn
-    before the inputs are checked, nor for no work)."""
+    before the inputs are checked, nor for no work) made ``delay`` seconds or more after the
+    progress opens."""
 
-    def __init__(self, description: str) -> None:
+    def __init__(self, description: str, delay: float = 0.0, clock=time.monotonic) -> None:
         self.description = description
         self.bar: Progress | None = None
         self.task = None
         self.last_done = 0
+        self.delay, self.clock, self.opened = delay, clock, clock()
 
     def __call__(self, done: int, total: int, note: str | None = None) -> None:
         if total <= 0:
+            return
+        if self.bar is None and self.clock() - self.opened < self.delay:
+            self.last_done = done
             return
         description = self.description if note is None else f"{self.description} {note}"
         if self.bar is None:
@@ -168,9 +180,10 @@ _COLUMNS = (
 
 
 @contextmanager
-def progress_bar(description: str) -> Iterator:
+def progress_bar(description: str, delay: float = 0.0) -> Iterator:
     """A callback ``(done, total[, note])`` for the library's long loops; ``note`` replaces the
-    text after the description (e.g. the current loss).
+    text after the description (e.g. the current loss). ``delay``: show nothing until the work
+    has taken this many seconds (``QUICK_PASS_SECONDS`` for a pass that is often quick).
 
     In a terminal, a rich bar with rate and ETA; elsewhere (a log file, CI, a cluster job) plain
     lines on stderr with the stage, done/total, rate, elapsed time and ETA, every
@@ -185,9 +198,10 @@ def progress_bar(description: str) -> Iterator:
             description,
             _positive_env(PROGRESS_SECONDS_ENV, DEFAULT_PROGRESS_SECONDS),
             _positive_env(PROGRESS_PERCENT_ENV, DEFAULT_PROGRESS_PERCENT),
+            delay=delay,
         )
         return
-    bar = _Bar(description)
+    bar = _Bar(description, delay)
     try:
         yield bar
     finally:

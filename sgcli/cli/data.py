@@ -8,8 +8,9 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from sgcli.cli._console import console, progress_bar
+from sgcli.cli._console import QUICK_PASS_SECONDS, console, progress_bar
 from sgcli.cli.options import (
+    DEFAULT_CACHE,
     CacheOpt,
     CameraOpt,
     DatasetArg,
@@ -37,7 +38,7 @@ def info(
     split: Annotated[str | None, typer.Option(help="Only this split.")] = None,
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
-    cache: CacheOpt = None,
+    cache: CacheOpt = DEFAULT_CACHE,
     as_json: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -46,7 +47,8 @@ def info(
     reader = open_dataset(
         dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment
     )
-    with progress_bar("indexing labels") as progress:
+    # the instance index is cached in --cache: a later call reads only new or changed label files
+    with progress_bar("indexing labels", delay=QUICK_PASS_SECONDS) as progress:
         rows = summarise(reader, None if split is None else [split], cache, progress)
     if as_json:
         payload = {
@@ -86,7 +88,7 @@ def episodes(
     min_area: Annotated[float | None, typer.Option( help="Fraction of the frame a query class and a support must cover (default: the split's)." ),] = None,
     split_file: SplitFileOpt = None,
     grasp_assignment: GraspAssignmentOpt = None,
-    cache: CacheOpt = None,
+    cache: CacheOpt = DEFAULT_CACHE,
     as_json: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
@@ -95,7 +97,7 @@ def episodes(
     reader = open_dataset(
         dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment
     )
-    with progress_bar("indexing labels") as progress:
+    with progress_bar("indexing labels", delay=QUICK_PASS_SECONDS) as progress:
         sampled = split_episodes(
             reader, split, fold, shots, n, seed, cache, support_mode, min_area, progress
         )

@@ -21,12 +21,18 @@ from sgcli.cli.options import (
     SegmentatorOpt,
     SupportsDirOpt,
 )
-from sgcli.datasets.camera import read_depth, read_intrinsics
+from sgcli.datasets.camera import (
+    check_intrinsics,
+    read_depth,
+    read_intrinsics,
+    resolve_depth_factor,
+)
 from sgcli.datasets.imageio import check_image_suffix, read_rgb
 from sgcli.errors import SgcliError
 from sgcli.store.atomic import atomic_write_text, check_writable
 
-#: exit code when the target is not in the scene (multi-instance threshold)
+#: exit code when there is no grasp in metres: the target is not in the scene (multi-instance
+#: threshold), no grasp of it fits the gripper, or none has valid depth
 NOT_FOUND = 3
 
 def grasp(
@@ -48,13 +54,13 @@ def grasp(
     sam_model: SamModelOpt = "vit_h",
     checkpoint: Annotated[Path | None, typer.Option(help="PMF / DINO checkpoint for --embedder pmf|dino.")] = None,
     supports_dir: SupportsDirOpt = DEFAULT_SUPPORTS,
-    depth_factor: Annotated[float, typer.Option(help="Depth png units per metre.")] = 1000.0,
+    depth_factor: Annotated[float | None, typer.Option(help="Depth png units per metre (default: the meta.mat's factor_depth, else 1000).")] = None,
     device: DeviceOpt = "cpu",
     as_json: JsonOpt = False,
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
-    """Find the target shown by the supports in one RGB-D frame and return a grasp (exit 0; 3 = not found or no grasp fits the gripper)."""
+    """Find the target shown by the supports in one RGB-D frame and return a grasp in metres (exit 0; 3 = not found, no valid depth at its grasps, or none fits the gripper)."""
     from sgcli.pipeline import Pipeline
     from sgcli.support import load_supports
 
@@ -63,12 +69,13 @@ def grasp(
         check_image_suffix(overlay, "--overlay")
         check_writable(overlay, "--overlay")
     image = read_rgb(rgb)
-    depth_m = read_depth(depth, depth_factor)
     K = read_intrinsics(intrinsics)
+    depth_m = read_depth(depth, resolve_depth_factor(depth_factor, intrinsics))
     if depth_m.shape != image.shape[:2]:
         raise SgcliError(
             f"{depth}: depth of size {depth_m.shape[::-1]} but {rgb} is {image.shape[1::-1]}; pass the registered depth"
         )
+    check_intrinsics(K, intrinsics, image.shape[:2])
     supports = [s for spec in support for s in load_supports(spec, supports_dir)]
     if heads is not None:
         warn_collapsed(heads)
@@ -106,11 +113,9 @@ def grasp(
         say.print(f"not found: {result.reason} ({len(result.candidates)} candidates); {wrote}", markup=False, soft_wrap=True)
         raise typer.Exit(NOT_FOUND)
     g = result.grasp_px
-    where = (
+    where = (  # found: always a grasp in metres (without depth at its grasps the target is not found)
         f", grasp point {result.position_m.round(3).tolist()} m ({result.grasp_depth_m:.3f} m below the top), "
         f"opening {result.opening_m:.3f} m, approach {result.approach_source}"
-        if result.position_m is not None
-        else ", no valid depth at the centre"
     )
     if result.grasp_rank:
         where += f"; ranked grasp {result.grasp_rank} (the better ones open wider than {max_opening:.3f} m)"

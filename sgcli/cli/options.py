@@ -49,7 +49,7 @@ DatasetArg = Annotated[Dataset, typer.Argument(help="The dataset's reader.", sho
 RootOpt = Annotated[
     Path | None,
     typer.Option(
-        help="Dataset root (else the env var GRASPNET_ROOT or OCID_ROOT, by DATASET).", show_default=False
+        help="Dataset root (else GRASPNET_ROOT or OCID_ROOT, by DATASET).", show_default=False
     ),
 ]
 CameraOpt = Annotated[Camera, typer.Option(help="GraspNet camera.")]
@@ -59,8 +59,8 @@ SplitFileOpt = Annotated[
 GraspAssignmentOpt = Annotated[
     GraspAssignment | None,
     typer.Option(
-        help="OCID: which instance of its class a grasp belongs to: bbox (every instance whose box "
-        "holds its centre, GSMR-CNN's; the default) or mask (the one whose mask holds its centre pixel).",
+        help="OCID: a grasp's instance: bbox (each whose box holds its centre, GSMR-CNN's; the "
+        "default) or mask (the one whose mask holds its centre pixel).",
         show_default=False,
     ),
 ]

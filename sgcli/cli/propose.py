@@ -100,9 +100,17 @@ def propose(
     with progress_bar(f"propose {segmentator}") as progress, stop_on_sigterm():
         request = ProposeRequest(reader, backend, filter_config, cache, split, fold, shard_kn, limit, force)
         summary = run_propose(request, progress)
-    per_frame = summary.candidates / summary.frames_new if summary.frames_new else 0.0
+    # the figures of every frame the run covers, as the file holds them (cached frames included)
+    frames = max(summary.frames, 1)
+    if summary.frames and not summary.frames_new:
+        done = f"{summary.frames} frames, all cached (reused, none segmented again)"
+    elif summary.frames_cached:
+        done = f"{summary.frames} frames ({summary.frames_new} new, {summary.frames_cached} cached)"
+    else:
+        done = f"{summary.frames} frames ({summary.frames_new} new)"
+    speed = f"{summary.seconds_per_frame:.2f} s/frame, " if summary.frames_new else ""
     console.print(
-        f"{summary.path}: {summary.frames} frames ({summary.frames_new} new), "
-        f"{per_frame:.1f} candidates/frame kept of {summary.raw_proposals / max(summary.frames_new, 1):.1f} proposed, "
-        f"{summary.seconds_per_frame:.2f} s/frame, {summary.bytes / 1e6:.2f} MB"
-    )
+        f"{summary.path}: {done}, {summary.kept_all / frames:.1f} candidates/frame kept of "
+        f"{summary.raw_all / frames:.1f} proposed, {speed}{summary.bytes / 1e6:.2f} MB",
+        markup=False, highlight=False,
+    )  # fmt: skip

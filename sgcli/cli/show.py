@@ -31,7 +31,7 @@ from sgcli.errors import ConfigError, SgcliError
 from sgcli.report import episode_details, episode_row, save_image
 from sgcli.store.atomic import check_writable
 from sgcli.store.candidates import open_candidates
-from sgcli.store.episodes import check_episodes_sources, read_episodes
+from sgcli.store.episodes import check_episodes_request, check_episodes_sources, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 
 
@@ -97,6 +97,7 @@ def show(
         raise SgcliError(
             f"{episodes_file}: episodes of {scored.attrs.get('dataset')!r}, not {reader.name}; pass the right --cache"
         )
+    check_episodes_request(episodes_file, scored, key, reader.split_definition(split, fold))
     n = len(scored.episodes)
     if not 0 <= episode < n:
         hint = "it has no episode; rerun `sgcli score` with -n" if n == 0 else f"choose 0..{n - 1}"

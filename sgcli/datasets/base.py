@@ -8,6 +8,7 @@ is one module and one line in ``sgcli.datasets.registry.DATASETS``.
 
 from __future__ import annotations
 
+import hashlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,6 +164,22 @@ class Dataset(ABC):
     def class_names(self) -> dict[int, str]:
         """Class id -> readable name, where the dataset has names."""
         return {}
+
+    def split_definition(self, split: str, fold: int | None = None) -> dict:
+        """The split as it is defined now, as the episodes file records it (``score``) and its
+        readers compare (``evaluate``, ``train-heads``): the split's scenes, classes and explicit
+        frames (``split_spec``), and the number and a digest of the frame keys it holds, so that
+        an edited split file or a scene moved between splits is noticed."""
+        spec = self.split_spec(split, fold)
+        keys = sorted(r.key for r in self.frame_refs(split, fold))
+        return {
+            "split": split,
+            "fold": fold,
+            "scenes": None if spec.scenes is None else list(spec.scenes),
+            "classes": None if spec.classes is None else sorted(int(c) for c in spec.classes),
+            "frames": len(keys),
+            "frames_sha256": hashlib.sha256("\n".join(keys).encode()).hexdigest()[:16],
+        }
 
     def check_split(self, split: str, fold: int | None) -> None:
         """Raise a clear error for an unknown split or a fold it does not take."""

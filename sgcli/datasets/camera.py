@@ -45,13 +45,60 @@ def read_intrinsics(path: Path) -> np.ndarray:
     return K
 
 
-def check_intrinsics(K: np.ndarray, source: Path | str) -> None:
-    """Refuse a camera matrix with non-finite entries or focal lengths that are not positive."""
+def check_intrinsics(K: np.ndarray, source: Path | str, size: tuple[int, int] | None = None) -> None:
+    """Refuse a camera matrix that is not one: non-finite entries, focal lengths that are not
+    positive, a last row other than ``[0, 0, 1]`` or zeros under the diagonal (a transposed
+    matrix has the principal point there), or, given the image ``size`` (height, width), a
+    principal point outside the image."""
+    shown = np.round(K, 3).tolist()
     if not np.isfinite(K).all() or not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise DataError(f"{source}: intrinsics {shown} need finite entries and positive fx, fy; pass the camera's calibration")
+    if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0:
         raise DataError(
-            f"{source}: intrinsics {np.round(K, 3).tolist()} need finite entries and positive fx, fy; "
-            "pass the camera's calibration"
+            f"{source}: intrinsics {shown} are not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
+            "(transposed?); pass it row by row"
         )
+    if size is not None:
+        height, width = size
+        cx, cy = float(K[0, 2]), float(K[1, 2])
+        if not (0 <= cx <= width and 0 <= cy <= height):
+            raise DataError(
+                f"{source}: principal point ({cx:g}, {cy:g}) px lies outside the {width}x{height} image; "
+                "pass the calibration of this camera at this resolution"
+            )
+
+
+def depth_factor_of(path: Path) -> float | None:
+    """The depth units per metre an intrinsics file states (GraspNet meta.mat's ``factor_depth``), or None."""
+    path = Path(path)
+    if path.suffix != ".mat" or not path.is_file():
+        return None
+    try:
+        meta = scipy.io.loadmat(str(path))
+    except Exception:  # read_intrinsics names an unreadable file
+        return None
+    if "factor_depth" not in meta:
+        return None
+    value = float(np.asarray(meta["factor_depth"], np.float64).reshape(-1)[0])
+    return value if np.isfinite(value) and value > 0 else None
+
+
+def resolve_depth_factor(given: float | None, intrinsics: Path, default: float = 1000.0) -> float:
+    """``--depth-factor``: the one given, else the intrinsics file's (meta.mat), else ``default``;
+    a given one that contradicts the file's is refused (the grasp would be at the wrong depth)."""
+    if given is not None:
+        check_depth_factor(given)
+    stated = depth_factor_of(intrinsics)
+    if given is not None and stated is not None and not np.isclose(given, stated):
+        raise DataError(
+            f"{intrinsics}: states factor_depth {stated:g} depth units per metre, but --depth-factor is {given:g}; "
+            f"drop --depth-factor (or pass {stated:g})"
+        )
+    return given if given is not None else stated if stated is not None else default
+
+
+#: the depths a tabletop RGB-D camera sees, metres: a median outside is a unit error
+PLAUSIBLE_DEPTH_M = (0.1, 10.0)
 
 
 def load_npy(path: Path, dtype, fix: str, what: str = ".npy file") -> np.ndarray:
@@ -82,5 +129,13 @@ def read_depth(path: Path, factor: float = 1000.0) -> np.ndarray:
         raise DataError(
             f"{path}: no valid depth (every value is zero, negative or not finite); "
             "pass the registered depth (uint16 png in mm, or .npy in metres)"
+        )
+    median = float(np.nanmedian(depth))
+    low, high = PLAUSIBLE_DEPTH_M
+    if not low <= median <= high:
+        unit = "a .npy holds metres" if path.suffix == ".npy" else f"--depth-factor {factor:g} png units per metre"
+        raise DataError(
+            f"{path}: median depth {median:.4g} m, outside the {low:g}-{high:g} m a tabletop camera sees: "
+            f"probably another unit ({unit}); convert it or pass the right --depth-factor"
         )
     return depth

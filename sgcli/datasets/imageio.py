@@ -142,12 +142,14 @@ def read_label(path: Path) -> np.ndarray:
 
 def write_png(path: Path, image: np.ndarray) -> None:
     """Write a png (RGB uint8 (H, W, 3), or single-channel uint8/uint16)."""
+    from sgcli.store.atomic import atomic_write_bytes
+
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise DataError(f"{path}: cannot create its folder ({exc}); pass a writable path") from None
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    if not cv2.imwrite(str(path), image):
-        raise DataError(f"{path}: could not write the image; check the folder is writable")
+    # encoded in memory and written by Python: a full disk is then one error that says so,
+    # not libpng's "Write Error" on stderr and a half-written picture
+    ok, encoded = cv2.imencode(path.suffix.lower() or ".png", image)
+    if not ok:
+        raise DataError(f"{path}: OpenCV cannot encode a {path.suffix} picture; name it .png")
+    atomic_write_bytes(path, encoded.tobytes(), "output path")

@@ -16,8 +16,9 @@ Layout: attrs ``schema``, ``dataset``, ``root``, ``labels`` (JSON of
 ``frames/scene`` (vlen str), ``frames/height``, ``frames/width`` (pixels),
 ``frames/start`` (row offsets, n_frames + 1: the instances of frame i are rows
 start[i]:start[i+1]); ``instances/{instance_id, class_id, area, n_grasps}``;
-``frames/source_stat`` (``sgcli.store.sources``: the stat fingerprint of each
-frame's label files; a frame whose files changed since is read again).
+``frames/source_stat`` and ``frames/source_content`` (``sgcli.store.sources``: the
+stat and content fingerprints of each frame's label files; a frame whose files
+changed since is read again).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from sgcli.datasets.base import LABEL_FILES, Dataset, FrameLabels, FrameRef, Ins
 from sgcli.errors import SgcliError
 from sgcli.store.atomic import atomic_h5
 from sgcli.store.layout import CacheLayout
-from sgcli.store.sources import DIGEST_BYTES, STAT_COLUMN, FrameSources
+from sgcli.store.sources import CONTENT_COLUMN, DIGEST_BYTES, STAT_COLUMN, FrameSources
 from sgcli.structures.progress import Progress
 
 SCHEMA = "sgcli.index/1"
@@ -135,6 +136,7 @@ def _read(path: Path, root: str, labels: str = "{}", sources: FrameSources | Non
             heights, widths, start = f["frames/height"][:], f["frames/width"][:], f["frames/start"][:]
             cols = [f[f"instances/{name}"][:].tolist() for name in _COLUMNS]
             stat = f[STAT_COLUMN][:] if STAT_COLUMN in f else None
+            content = f[CONTENT_COLUMN][:] if CONTENT_COLUMN in f else None
     except OSError as exc:
         raise SgcliError(f"{path}: not a readable HDF5 file ({exc}); {fix}") from None
     if len(start) != len(keys) + 1 or len({len(c) for c in cols}) > 1 or (len(start) and start[-1] != len(cols[0])):
@@ -142,7 +144,12 @@ def _read(path: Path, root: str, labels: str = "{}", sources: FrameSources | Non
     rows = [InstanceInfo(*values) for values in zip(*cols)]
     fresh = range(len(keys))
     if stat is not None and sources is not None:
-        fresh = [i for i, key in enumerate(keys) if bytes(stat[i]) == sources.stat(key)]
+        # the stat digest first; where it differs (a copy, or a file replaced with its
+        # modification time kept) the contents decide, in indexes that record them
+        fresh = [
+            i for i, key in enumerate(keys)
+            if bytes(stat[i]) == sources.stat(key) or (content is not None and bytes(content[i]) == sources.content(key))
+        ]  # fmt: skip
     return {
         keys[i]: IndexedFrame(
             scenes[i],
@@ -173,6 +180,8 @@ def _write(path: Path, dataset: Dataset, frames: dict[str, IndexedFrame]) -> Non
         f.create_dataset("frames/start", data=start)
         stat = [np.frombuffer(dataset.sources(LABEL_FILES).stat(k), np.uint8) for k in index.keys]
         f.create_dataset(STAT_COLUMN, data=np.asarray(stat, np.uint8).reshape(len(index.keys), DIGEST_BYTES))
+        content = [np.frombuffer(dataset.sources(LABEL_FILES).content(k), np.uint8) for k in index.keys]
+        f.create_dataset(CONTENT_COLUMN, data=np.asarray(content, np.uint8).reshape(len(index.keys), DIGEST_BYTES))
         for name in _COLUMNS:
             f.create_dataset(f"instances/{name}", data=getattr(index, name))
 

@@ -25,6 +25,13 @@ DATASETS: dict[str, type[Dataset]] = {
 
 #: environment variable holding each dataset's default root
 ROOT_ENV = {"graspnet": "GRASPNET_ROOT", "ocid": "OCID_ROOT"}
+#: where each dataset is downloaded (sgcli never downloads: the missing-root error names these)
+DOWNLOAD = {
+    "graspnet": "GraspNet-1Billion from https://graspnet.net/datasets.html",
+    "ocid": "OCID-grasp through the link in the README of https://github.com/stefan-ainetter/grasp_det_seg_cnn "
+    "(the OCID dataset it labels: https://www.acin.tuwien.ac.at/en/vision-for-robotics/software-tools/"
+    "object-clutter-indoor-dataset/)",
+}
 
 
 def open_dataset(name: str, root: Path, **options) -> Dataset:
@@ -48,13 +55,23 @@ def open_dataset(name: str, root: Path, **options) -> Dataset:
 
 
 def resolve_root(name: str, root: Path | None) -> Path:
-    """``--root``, else the dataset's environment variable (``GRASPNET_ROOT``, ``OCID_ROOT``)."""
+    """``--root``, else the dataset's environment variable (``GRASPNET_ROOT``, ``OCID_ROOT``).
+
+    Raises:
+        ConfigError: neither; one line naming both, where the data is downloaded, and how to
+            try sgcli without it (``make demo``, ``sgcli synth``).
+    """
     if root is not None:
         return Path(root)
     env = ROOT_ENV.get(name)
     value = os.environ.get(env) if env else None
     if not value:
-        raise ConfigError(f"no dataset root for {name}: pass --root DIR or set {env}")
+        where = f"; download {DOWNLOAD[name]}" if name in DOWNLOAD else ""
+        raise ConfigError(
+            f"no dataset root for {name}: pass --root DIR or set {env}{where}; to try sgcli without "
+            "it: `make demo`, or `sgcli synth DIR` (synthetic scenes in GraspNet-1B's layout: "
+            "`sgcli propose graspnet --root DIR`)"
+        )
     return Path(value)
 
 

@@ -21,6 +21,7 @@ from sgcli import __version__
 from sgcli.errors import SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.heads import HeadsPreset, build_head
+from sgcli.store.atomic import write_failure
 from sgcli.store.sources import FrameSources, sources_digest
 
 SCHEMA = "sgcli.heads/1"
@@ -34,6 +35,35 @@ def trained_on(sources: FrameSources, keys) -> dict:
     content fingerprint (``sgcli.store.sources``) of the first training frames."""
     frames = sorted(set(keys))[:FINGERPRINTED_FRAMES]
     return {"root": str(sources.root), "frames": frames, "sources": sources_digest(frames, sources.content)}
+
+
+#: what two training runs must share for the second to resume the first's checkpoint
+#: (``trained_on``'s entries; the root may differ: a moved copy holds the same data)
+RESUME_IDENTITY = ("dataset", "sources", "data", "episodes")
+
+
+def resume_difference(recorded: dict, now: dict) -> str | None:
+    """What differs between the data a checkpoint was trained on and a new run's, or None.
+
+    Compares :data:`RESUME_IDENTITY` where both record it (checkpoints written before an entry
+    existed are compared on the entries they have).
+    """
+    differ = []
+    for name in RESUME_IDENTITY:
+        if name not in recorded or name not in now or recorded[name] == now[name]:
+            continue
+        before, after = recorded[name], now[name]
+        if isinstance(before, dict) and isinstance(after, dict):
+            inner = [f"{k} {before.get(k)!r} -> {after.get(k)!r}" for k in sorted(set(before) | set(after))
+                     if before.get(k) != after.get(k) and k != "sources"]  # fmt: skip
+            if before.get("sources") != after.get("sources"):
+                inner.append("their candidates changed")
+            differ.append(f"episodes: {', '.join(inner)}" if name == "episodes" else f"{name}: {', '.join(inner)}")
+        elif name in ("sources", "data"):
+            differ.append("the training frames' files differ")
+        else:
+            differ.append(f"{name} {before!r} -> {after!r}")
+    return "; ".join(dict.fromkeys(differ)) or None
 
 
 def _check_preset(preset: HeadsPreset) -> None:
@@ -73,8 +103,12 @@ class HeadsCheckpoint:
     #: augmentation; checkpoints written before these options read as the rules of then
     targets: dict = field(default_factory=lambda: {"patch": "sgcli", "maps": "target", "selection": "top"})
     augmentation: str = "flip"
-    #: :func:`trained_on` of the training data ({} in checkpoints written before it)
+    #: :func:`trained_on` of the training data ({} in checkpoints written before it); set when
+    #: the checkpoint is created and never rewritten: a resume must be on the same data
     trained_on: dict = field(default_factory=dict)
+    #: one entry per ``train-heads`` run that trained it (appended, never rewritten): the
+    #: dataset, root and episodes file of the run and the epochs it trained each head to
+    history: list[dict] = field(default_factory=list)
 
     def n_classes(self, head: str) -> int:
         return {"quality": 2, "angle": self.bins.n_angle, "width": self.bins.n_width_classes}[head]
@@ -89,30 +123,35 @@ class HeadsCheckpoint:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        torch.save(
-            {
-                "schema": SCHEMA,
-                "version": __version__,
-                "preset": self.preset.to_json(),
-                "bins": self.bins.to_json(),
-                "dataset": self.dataset,
-                "heatmap": self.heatmap,
-                "state": self.state,
-                "optimizer": self.optimizer,
-                "epochs": self.epochs,
-                "losses": self.losses,
-                "validation": self.validation,
-                "best_epoch": self.best_epoch,
-                "last_state": self.last_state,
-                "collapsed": self.collapsed,
-                "loss_region": self.loss_region,
-                "targets": self.targets,
-                "augmentation": self.augmentation,
-                "trained_on": self.trained_on,
-            },
-            tmp,
-        )
-        os.replace(tmp, path)
+        try:
+            torch.save(
+                {
+                    "schema": SCHEMA,
+                    "version": __version__,
+                    "preset": self.preset.to_json(),
+                    "bins": self.bins.to_json(),
+                    "dataset": self.dataset,
+                    "heatmap": self.heatmap,
+                    "state": self.state,
+                    "optimizer": self.optimizer,
+                    "epochs": self.epochs,
+                    "losses": self.losses,
+                    "validation": self.validation,
+                    "best_epoch": self.best_epoch,
+                    "last_state": self.last_state,
+                    "collapsed": self.collapsed,
+                    "loss_region": self.loss_region,
+                    "targets": self.targets,
+                    "augmentation": self.augmentation,
+                    "trained_on": self.trained_on,
+                    "history": self.history,
+                },
+                tmp,
+            )
+            os.replace(tmp, path)
+        except (OSError, RuntimeError) as exc:  # a full disk: torch says "file write failed"
+            tmp.unlink(missing_ok=True)
+            raise write_failure(path, exc, "--out") from None
 
     @classmethod
     def load(cls, path: Path) -> HeadsCheckpoint:
@@ -158,6 +197,7 @@ class HeadsCheckpoint:
                 data.get("targets", {"patch": "sgcli", "maps": "target", "selection": "top"}),
                 data.get("augmentation", "flip"),
                 dict(data.get("trained_on", {})),
+                [dict(h) for h in data.get("history", [])],
             )
             for head in checkpoint.state:
                 checkpoint.model(head)  # the weights fit the preset's architecture

@@ -32,7 +32,7 @@ from torch import nn
 from sgcli.device import resolve_device
 from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.bins import Bins
-from sgcli.grasp.checkpoint import HeadsCheckpoint
+from sgcli.grasp.checkpoint import HeadsCheckpoint, resume_difference
 from sgcli.grasp.heads import HEADS, get_preset, scheduled_lr
 from sgcli.grasp.targets import (
     TargetRules,
@@ -234,6 +234,7 @@ def train_heads(
     upsample: str | None = None,
     trained_on: dict | None = None,
     lr_schedule: str | None = None,
+    force: bool = False,
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
 
@@ -249,7 +250,10 @@ def train_heads(
     best; ``best``), and a kept head that collapsed is marked in ``checkpoint.collapsed``.
     ``rules`` (``sgcli.grasp.targets.TargetRules``), ``augmentation`` (``AUGMENTATIONS``) and
     ``upsample`` and ``lr_schedule`` (None: the preset's) are recorded; a checkpoint is resumed only with the same.
-    ``trained_on`` (``sgcli.grasp.checkpoint.trained_on``) is recorded as given.
+    ``trained_on`` (``sgcli.grasp.checkpoint.trained_on``) is recorded as given when the
+    checkpoint is created; a checkpoint is resumed only on the same data (same record, the
+    root aside), and every run is appended to its ``history``. ``force``: an existing
+    checkpoint at ``out`` is not resumed; training starts afresh and replaces it.
     """
     preset = get_preset(preset_name, upsample, lr_schedule)
     if augmentation not in AUGMENTATIONS:
@@ -261,37 +265,56 @@ def train_heads(
         raise ConfigError(f"unknown --heatmap {heatmap!r}; choose {' or '.join(HEATMAP_SOURCES)}")
     if not samples:
         raise ConfigError("no training sample: the episodes file is empty")
-    if Path(out).exists():
+    if Path(out).exists() and not force:
         checkpoint = HeadsCheckpoint.load(out)
         if checkpoint.preset != preset or checkpoint.bins != bins:
             raise SgcliError(
                 f"{out}: a checkpoint of preset {checkpoint.preset.name!r} ({checkpoint.preset.upsample} upsampling) "
                 f"with {checkpoint.bins.width_unit} width bins ({checkpoint.bins.width_classes} classes); training "
-                f"{preset.name!r} would mix them: pass another --out or the same --preset and options, or delete it "
+                f"{preset.name!r} would mix them: pass another --out or the same --preset and options, or --force "
                 "to train afresh"
             )
         if checkpoint.epochs and (checkpoint.targets != rules.to_json() or checkpoint.augmentation != augmentation):
             raise SgcliError(
                 f"{out}: trained with targets {checkpoint.targets} and {checkpoint.augmentation!r} augmentation; "
-                "pass another --out or the same options, or delete it to train afresh (`make clean` for the demo)"
+                "pass another --out or the same options, or --force to train afresh (`make clean` for the demo)"
             )
         if checkpoint.dataset != dataset_name or checkpoint.heatmap != heatmap:
             raise SgcliError(
                 f"{out}: trained on {checkpoint.dataset} with {checkpoint.heatmap} heatmaps; pass another --out, "
-                "or delete it to train afresh"
+                "or --force to train afresh"
+            )
+        difference = (
+            resume_difference(checkpoint.trained_on, trained_on) if checkpoint.epochs and trained_on else None
+        )
+        if difference:
+            raise SgcliError(
+                f"{out}: trained on other data than this run's ({difference}); resuming would mix them: "
+                "pass another --out, or --force to train afresh"
             )
     else:
         checkpoint = HeadsCheckpoint(preset, bins, dataset_name, heatmap)
-    if trained_on is not None:
-        checkpoint.trained_on = trained_on
+    if trained_on is not None and not (checkpoint.epochs and checkpoint.trained_on):
+        checkpoint.trained_on = trained_on  # a new checkpoint (or one from before the record)
     if keep not in KEEP:
         raise ConfigError(f"unknown --keep {keep!r}; choose {' or '.join(KEEP)}")
     if loss_region not in LOSS_REGIONS:
         raise ConfigError(f"unknown loss region {loss_region!r}; choose {', '.join(LOSS_REGIONS)}")
     if checkpoint.epochs and checkpoint.loss_region != loss_region:
-        raise SgcliError(f"{out}: trained with the {checkpoint.loss_region!r} loss region; pass another --out")
+        raise SgcliError(
+            f"{out}: trained with the {checkpoint.loss_region!r} loss region; pass another --out or --force"
+        )
     checkpoint.loss_region = loss_region
     checkpoint.targets, checkpoint.augmentation = rules.to_json(), augmentation
+    run_entry = {
+        "dataset": dataset_name,
+        "root": (trained_on or {}).get("root"),
+        "episodes": ((trained_on or {}).get("episodes") or {}).get("file"),
+        "heads": list(heads),
+        "epochs": epochs,
+    }
+    if not checkpoint.history or checkpoint.history[-1] != run_entry:  # a resumed run of the same call adds none
+        checkpoint.history.append(run_entry)
     torch_device = resolve_device(device)
     train_samples, held_out = split_held_out(samples, validation_fraction, seed)
     source = candidates if heatmap == "candidate" else None

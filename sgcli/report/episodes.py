@@ -29,6 +29,7 @@ from sgcli.errors import ConfigError, DataError, SgcliError
 from sgcli.grasp.predict import GraspPredictor
 from sgcli.metrics.segmentation import mask_iou
 from sgcli.report.drawing import episode_figure
+from sgcli.store.atomic import atomic_write_bytes
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.layout import RunLayout
 from sgcli.structures import rle as rle_utils
@@ -54,25 +55,12 @@ def save_image(path: Path, rgb: np.ndarray) -> Path:
     path = Path(path)
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise ConfigError(f"{path}: write a .png or .jpg file (got suffix {path.suffix!r})")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        params = (
-            [cv2.IMWRITE_PNG_COMPRESSION, 9]
-            if path.suffix.lower() == ".png"
-            else [cv2.IMWRITE_JPEG_QUALITY, 92]
-        )
-        ok = cv2.imwrite(
-            str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR), params
-        )
-    except (OSError, cv2.error) as exc:
-        reason = getattr(exc, "strerror", None) or str(exc).strip().splitlines()[-1]
-        raise SgcliError(
-            f"{path}: cannot write the image ({reason}); pick a writable --out"
-        ) from None
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else [cv2.IMWRITE_JPEG_QUALITY, 92]
+    ok, encoded = cv2.imencode(path.suffix.lower(), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR), params)
     if not ok:
-        raise SgcliError(
-            f"{path}: cannot write the image; check that its folder is writable or pick another --out"
-        )
+        raise SgcliError(f"{path}: OpenCV cannot encode the image; pick a .png --out")
+    # written by Python, not by libpng: a full disk is one line that says so, no partial picture
+    atomic_write_bytes(path, encoded.tobytes(), "--out")
     return path
 
 

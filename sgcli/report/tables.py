@@ -7,7 +7,9 @@ Metrics are shown in %, ``-`` where a run has no value; columns that no run fill
 are left out, so the table stays narrow. With heads, the grasp columns come in
 threes: the heads, the ``rule`` (the mask-axis grasp on the same chosen mask,
 what a user gets without heads) and the ``oracle`` (the heads on the
-ground-truth mask's heatmap, what segmentation costs).
+ground-truth mask's heatmap, what segmentation costs), and the ``rule oracle``
+(the rule on the ground-truth mask: heads and rule on the same masks). Without
+heads the rule's columns are shown alone, where the frames have grasp labels.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("a_sem_gr_rule", "A_semGR rule"),
     ("a_sem_oracle", "A_sem oracle"),
     ("a_sem_gr_oracle", "A_semGR oracle"),
+    ("a_sem_rule_oracle", "A_sem rule oracle"),
+    ("a_sem_gr_rule_oracle", "A_semGR rule oracle"),
     ("present_precision", "present P"),
     ("present_recall", "present R"),
 )
@@ -150,11 +154,10 @@ def terminal_tables(runs: Sequence[Mapping], title: str) -> list[Table]:
     are grasps (each narrow enough for 80 columns: the grasp table leaves out the episode
     counts, the same as in the one above it), else one."""
     segmentation = metrics_table(runs, title, only=lambda k: k not in GRASP_KEYS)
-    if not any(r.get("a_sem") is not None for r in runs):
+    if not any(r.get("a_sem") is not None or r.get("a_sem_gr_rule") is not None for r in runs):
         return [segmentation]
-    grasping = metrics_table(
-        runs, f"{title}: grasps (heads, mask-axis rule, oracle)", only=GRASP_KEYS.__contains__, episodes=False
-    )
+    who = "heads, mask-axis rule, oracle" if any(r.get("a_sem") is not None for r in runs) else "mask-axis rule"
+    grasping = metrics_table(runs, f"{title}: grasps ({who})", only=GRASP_KEYS.__contains__, episodes=False)
     return [segmentation, grasping]
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from sgcli.datasets.base import IMAGE_FILES, SUPPORT_FILES, Dataset
 from sgcli.datasets.episodes import negative_episodes, skipped_pairs
 from sgcli.datasets.index import build_index
-from sgcli.errors import ConfigError, check_number, warn
+from sgcli.errors import ConfigError, SgcliError, check_number, warn
 from sgcli.fewshot.calibrate import best_similarity
 from sgcli.grasp.checkpoint import HeadsCheckpoint
 from sgcli.grasp.decode import mask_axis_grasp
@@ -45,7 +45,7 @@ from sgcli.report.tables import markdown_report, mean_over_folds, run_name
 from sgcli.store.atomic import atomic_text_lines, atomic_write_text, check_writable
 from sgcli.store.candidates import open_candidates
 from sgcli.store.embeddings import EmbeddingStore
-from sgcli.store.episodes import check_episodes_sources, read_episodes
+from sgcli.store.episodes import check_episodes_request, check_episodes_sources, read_episodes
 from sgcli.store.layout import CacheLayout, EpisodesKey, EvaluationKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -153,6 +153,10 @@ class RunMetrics:
     a_sem_gr_rule: float | None = None
     a_sem_oracle: float | None = None
     a_sem_gr_oracle: float | None = None
+    # the mask-axis rule on the ground-truth mask: with the heads' oracle, heads and rule on the
+    # same masks (the rule columns are filled without heads too, where the frames have grasps)
+    a_sem_rule_oracle: float | None = None
+    a_sem_gr_rule_oracle: float | None = None
     # A_sem under FSG-Net's compact-patch rule (``sgcli.metrics.grasping``), heads / rule / oracle
     a_sem_patch: float | None = None
     a_sem_patch_rule: float | None = None
@@ -201,7 +205,8 @@ def evaluate_run(
         raise ValueError(f"skipped_mode must be one of {SKIPPED_PAIRS}, got {skipped_mode!r}")
     start = time.perf_counter()
     ious = IoUAccumulator()
-    grasps, rule, oracle = GraspAccumulator(), GraspAccumulator(), GraspAccumulator()
+    grasps, rule, oracle, rule_oracle = GraspAccumulator(), GraspAccumulator(), GraspAccumulator(), GraspAccumulator()
+    labelled = 0  # episodes whose target has grasp labels: without any, no grasp figure
     oracle_rng = np.random.default_rng([seed, 3])
     coco = CocoCollector(dataset.class_names())
     predictor = GraspPredictor(heads, device, seed) if heads is not None else None
@@ -228,21 +233,28 @@ def evaluate_run(
             "mask_iou": counts["intersection"] / counts["union"] if counts["union"] else 1.0,
             **counts,
         }
+        target_grasps = frame.grasps.select(np.isin(frame.grasps.instance_ids, instance_ids))
+        target, polygons = target_grasps.rects, target_grasps.polygons
+        shape = (frame.height, frame.width)
+        labelled += bool(len(target))
+        rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
+        rule_hits = grasp_hits(rule_rect, target, iou_mode, shape, polygons)
+        rule_patch = patch_hit(rule_rect, target)
+        rule.add(*rule_hits, rule_patch)
+        rule_oracle_hits = grasp_hits(mask_axis_grasp(gt) if gt.any() else None, target, iou_mode, shape, polygons)
+        rule_oracle.add(*rule_oracle_hits)
+        record.update({
+            "a_sem_rule": rule_hits[0], "a_sem_gr_rule": rule_hits[1], "a_sem_patch_rule": rule_patch,
+            "a_sem_rule_oracle": rule_oracle_hits[0], "a_sem_gr_rule_oracle": rule_oracle_hits[1],
+        })  # fmt: skip
         if heads is not None:
-            target_grasps = frame.grasps.select(np.isin(frame.grasps.instance_ids, instance_ids))
-            target, polygons = target_grasps.rects, target_grasps.polygons
             rect = None
             if row >= 0 and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
                 rect = predictor.grasp(frame.depth, _heatmap(candidates, int(row)), fx).rect
-            shape = (frame.height, frame.width)
             sem, sem_gr = grasp_hits(rect, target, iou_mode, shape, polygons)
             sem_patch = patch_hit(rect, target)
             grasps.add(sem, sem_gr, sem_patch)
-            rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
-            rule_hits = grasp_hits(rule_rect, target, iou_mode, shape, polygons)
-            rule_patch = patch_hit(rule_rect, target)
-            rule.add(*rule_hits, rule_patch)
             oracle_rect = None
             if gt.any() and frame.depth is not None:
                 fx = float(frame.intrinsics[0, 0]) if frame.intrinsics is not None else None
@@ -253,9 +265,8 @@ def evaluate_run(
             oracle.add(*oracle_hits, oracle_patch)
             record.update({
                 "grasp": None if rect is None else [float(v) for v in rect], "a_sem": sem, "a_sem_gr": sem_gr,
-                "a_sem_rule": rule_hits[0], "a_sem_gr_rule": rule_hits[1],
                 "a_sem_oracle": oracle_hits[0], "a_sem_gr_oracle": oracle_hits[1],
-                "a_sem_patch": sem_patch, "a_sem_patch_rule": rule_patch, "a_sem_patch_oracle": oracle_patch,
+                "a_sem_patch": sem_patch, "a_sem_patch_oracle": oracle_patch,
             })  # fmt: skip
         if write_row is not None:
             write_row(record)
@@ -291,12 +302,14 @@ def evaluate_run(
         ar1=ap["AR1"],
         a_sem=grasps.a_sem() if heads is not None else None,
         a_sem_gr=grasps.a_sem_gr() if heads is not None else None,
-        a_sem_rule=rule.a_sem() if heads is not None else None,
-        a_sem_gr_rule=rule.a_sem_gr() if heads is not None else None,
+        a_sem_rule=rule.a_sem() if heads is not None or labelled else None,
+        a_sem_gr_rule=rule.a_sem_gr() if heads is not None or labelled else None,
         a_sem_oracle=oracle.a_sem() if heads is not None else None,
         a_sem_gr_oracle=oracle.a_sem_gr() if heads is not None else None,
+        a_sem_rule_oracle=rule_oracle.a_sem() if heads is not None or labelled else None,
+        a_sem_gr_rule_oracle=rule_oracle.a_sem_gr() if heads is not None or labelled else None,
         a_sem_patch=grasps.a_sem_patch() if heads is not None else None,
-        a_sem_patch_rule=rule.a_sem_patch() if heads is not None else None,
+        a_sem_patch_rule=rule.a_sem_patch() if heads is not None or labelled else None,
         a_sem_patch_oracle=oracle.a_sem_patch() if heads is not None else None,
         extra={"support_mode": str(results.attrs.get("support_mode", "")), "coco_gt": str(gt_path), "coco_results": str(dt_path)},
     )
@@ -336,8 +349,10 @@ def check_evaluate(request: EvaluateRequest) -> None:
     with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), _frame_keys(request)) as candidates:
         for fold in request.folds:
             for k in request.shots:
-                path = run.episodes(request.evaluation_key(fold, k).episodes)
+                key = request.evaluation_key(fold, k).episodes
+                path = run.episodes(key)
                 results = read_episodes(path)
+                check_episodes_request(path, results, key, dataset.split_definition(request.split, fold))
                 _check_labels(dataset, results.attrs, path)
                 check_episodes_sources(path, results, candidates.table)
 
@@ -354,6 +369,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
     """
     check_evaluate(request)
     dataset, run = request.dataset, request.run
+    embeddings_config = _stored_config(run.embeddings)  # before any file is written: it may be unreadable
     heads = request.heads_checkpoint
     runs = []
     with open_candidates(run.candidates, dataset.sources(IMAGE_FILES), _frame_keys(request)) as candidates:
@@ -389,6 +405,8 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "camera": dataset.camera,
         "split": request.split,
         "folds": list(request.folds),
+        # the split as it was defined when evaluated, per fold (an edited split file is then visible)
+        "split_definitions": [dataset.split_definition(request.split, fold) for fold in request.folds],
         "shots": list(request.shots),
         "seed": request.seed,
         "segmentator": request.segmentator,
@@ -404,7 +422,7 @@ def run_evaluate(request: EvaluateRequest, progress: Progress | None = None) -> 
         "heads_preset": None if heads is None else heads.preset.to_json(),
         "heads_collapsed": None if heads is None else heads.collapsed,
         "candidates": json.loads(candidates.attrs.get("config", "{}")),
-        "embeddings": _stored_config(run.embeddings),
+        "embeddings": embeddings_config,
         "heads_training": None
         if heads is None
         else {"dataset": heads.dataset, "heatmap": heads.heatmap, "epochs": heads.epochs, "bins": heads.bins.to_json()},
@@ -457,5 +475,12 @@ def _stored_config(path: Path) -> dict:
 
     from sgcli.store.ragged import table_files
 
-    with h5py.File(table_files(path)[0], "r") as f:
-        return json.loads(f.attrs.get("config", "{}"))
+    first = table_files(path)[0]
+    try:
+        with h5py.File(first, "r") as f:
+            return json.loads(f.attrs.get("config", "{}"))
+    except (OSError, ValueError) as exc:  # truncated or not HDF5; json's errors are ValueErrors
+        raise SgcliError(
+            f"{first}: not a readable embeddings cache ({' '.join(str(exc).split())[:120]}); "
+            "rerun `sgcli score` with --force"
+        ) from None

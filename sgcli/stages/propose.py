@@ -6,11 +6,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from sgcli.datasets.base import IMAGE_FILES, Dataset
 from sgcli.errors import SgcliError, check_number
 from sgcli.segment.base import Segmentator
 from sgcli.segment.candidate_filter import FilterConfig, filter_candidates
-from sgcli.store.candidates import CandidateWriter
+from sgcli.store.candidates import CandidateStore, CandidateWriter
 from sgcli.store.layout import CacheLayout
 from sgcli.store.ragged import shard_slice
 from sgcli.store.shards import keys_in_other_shards
@@ -33,7 +35,7 @@ class ProposeRequest:
     force: bool = False  # replace a file written with another configuration
 
     def __post_init__(self) -> None:
-        check_number("--limit", self.limit, minimum=0, integer=True)
+        check_number("--limit", self.limit, minimum=1, integer=True)  # 0 frames would do nothing, silently
 
 
 @dataclass
@@ -47,6 +49,13 @@ class ProposeSummary:
     raw_proposals: int  # proposals before the filter, this run
     seconds: float
     bytes: int
+    kept_all: int = 0  # candidates of every frame the run covers, new or cached, as the file holds them
+    raw_all: int = 0  # their proposals before the filter
+
+    @property
+    def frames_cached(self) -> int:
+        """Frames of the run that were in the file already (reused, not segmented again)."""
+        return self.frames - self.frames_new
 
     @property
     def seconds_per_frame(self) -> float:
@@ -118,6 +127,18 @@ def run_propose(request: ProposeRequest, progress: Progress | None = None) -> Pr
         writer.close(flush=not isinstance(exc, SgcliError))
         raise
     final = writer.finish()
+    kept_all, raw_all = cached_counts(final, [r.key for r in refs])
     return ProposeSummary(
-        final, len(refs), new, candidates, raw, time.perf_counter() - start, final.stat().st_size
+        final, len(refs), new, candidates, raw, time.perf_counter() - start, final.stat().st_size, kept_all, raw_all
     )
+
+
+def cached_counts(path: Path, keys: list[str]) -> tuple[int, int]:
+    """(candidates kept, proposals before the filter) of the frames ``keys`` in a candidates file."""
+    with CandidateStore(path) as store:
+        table = store.table
+        held = [k for k in keys if k in table.position]
+        at = np.array([table.position[k] for k in held], dtype=np.int64)
+        kept = int((table.start[at + 1] - table.start[at]).sum())
+        raw = table.frame_values("frames/n_raw", held)
+    return kept, 0 if raw is None else int(raw.sum())

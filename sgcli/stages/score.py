@@ -31,7 +31,12 @@ from sgcli.fewshot.finetune import FinetuneConfig
 from sgcli.fewshot.ranking import TOP_K, check_hubness, prototype, rank
 from sgcli.store.candidates import CandidateStore, open_candidates
 from sgcli.store.embeddings import EmbeddingStore, EmbeddingWriter
-from sgcli.store.episodes import episodes_frames, frames_sources, write_episode_chunks
+from sgcli.store.episodes import (
+    check_episodes_fit,
+    episodes_frames,
+    frames_sources,
+    write_episode_chunks,
+)
 from sgcli.store.layout import CacheLayout, EpisodesKey, RunLayout
 from sgcli.structures import rle as rle_utils
 from sgcli.structures.episodes import EpisodeResults
@@ -273,7 +278,9 @@ def check_score(request: ScoreRequest) -> None:
 def _check_request(request: ScoreRequest) -> None:
     if request.finetune.steps > 0 and not request.embedder.finetunable:
         raise ConfigError(f"--finetune-steps needs a ViT embedder (pmf or dino), not {request.embedder.name}")
-    _ = request.key  # validates the names
+    key = request.key  # validates the names
+    if request.episodes is not None:
+        check_episodes_fit(request.run.episodes(key), request.episodes, request.shots, TOP_K)
 
 
 def _check_queries(request: ScoreRequest, draw, candidates) -> None:
@@ -313,6 +320,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
         else:
             features_of = cached_features(embeddings)
         protocol = dataset.episode_protocol(request.split)
+        split_definition = dataset.split_definition(request.split, request.fold)
         named: set[str] = set()  # every frame the episodes name, for their ``sources``
         chosen = 0
 
@@ -345,6 +353,7 @@ def run_score(request: ScoreRequest, progress: Progress | None = None) -> ScoreS
                 "finetune": json.dumps(finetune.to_json()),
                 "labels": json.dumps(dataset.labels_config(), sort_keys=True),
                 "sources": frames_sources(named, candidates.table),
+                "split_definition": json.dumps(split_definition, sort_keys=True),
             }
 
         write_episode_chunks(path, len(draw), request.shots, TOP_K, ranked_chunks(), attrs)

@@ -20,8 +20,17 @@ from sgcli.grasp.targets import TargetRules
 from sgcli.grasp.train import EpochReport, Sample, TrainProgress, train_heads
 from sgcli.store.atomic import check_writable
 from sgcli.store.candidates import open_candidates
-from sgcli.store.episodes import check_episodes_sources, episodes_frames, read_episodes
+from sgcli.store.episodes import (
+    check_episodes_request,
+    check_episodes_sources,
+    episodes_frames,
+    read_episodes,
+)
 from sgcli.store.layout import CacheLayout, EpisodesKey, HeadsKey, RunLayout
+from sgcli.store.sources import sources_digest
+
+#: the files a training sample reads: depth and image, the instance masks, the grasp labels
+TRAINING_FILES = ("image", "masks", "grasps")
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,7 @@ class TrainHeadsRequest:
     augmentation: str = "fsg"
     upsample: str | None = None
     lr_schedule: str | None = None  # None: the preset's (cpu: cosine, paper: constant)
+    force: bool = False  # train afresh over an existing checkpoint instead of resuming it
 
     def __post_init__(self) -> None:
         check_number("--epochs", self.epochs, minimum=1, integer=True)
@@ -100,6 +110,7 @@ def run_train_heads(
         raise SgcliError(
             f"{episodes_path}: episodes of {results.attrs.get('dataset')!r}, not {dataset.name}; pass the right --cache"
         )
+    check_episodes_request(episodes_path, results, request.episodes_key, dataset.split_definition(request.split))
     index = build_index(dataset, dataset.frame_refs(request.split), request.cache)
     samples = samples_from_episodes(results, request.heatmap, index)
     out = request.heads_path
@@ -113,9 +124,32 @@ def run_train_heads(
             loss_region=request.loss_region, validation_fraction=request.validation_fraction, keep=request.keep,
             epoch_report=epoch_report, rules=TargetRules(request.patch, request.grasp_maps, request.selection),
             augmentation=request.augmentation, upsample=request.upsample, lr_schedule=request.lr_schedule,
-            trained_on=trained_on(sources, (s.key for s in samples)),
+            trained_on=training_record(request, results, samples, episodes_path), force=request.force,
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)
+
+
+def training_record(request: TrainHeadsRequest, results, samples, episodes_path: Path) -> dict:
+    """What the heads are trained on, as the checkpoint records it and a resume must match:
+    ``trained_on`` (root and the first frames' fingerprint, what ``grasp`` compares), the
+    dataset, the content digest of every training frame's image, mask and grasp files
+    (``data``), and the episodes file's identity (its split, shots, seed, split definition and
+    the candidates it was scored from)."""
+    dataset = request.dataset
+    keys = sorted({s.key for s in samples})
+    record = trained_on(dataset.sources(IMAGE_FILES), keys)
+    attrs = results.attrs
+    record["dataset"] = dataset.name
+    record["data"] = sources_digest(keys, dataset.sources(TRAINING_FILES).content)
+    record["episodes"] = {
+        "file": episodes_path.name,
+        "split": str(attrs.get("split", "")),
+        "shots": int(attrs.get("shots", 0)),
+        "seed": int(attrs.get("seed", 0)),
+        "split_definition": str(attrs.get("split_definition", "")),
+        "sources": str(attrs.get("sources", "")),
+    }
+    return record
 
 
 def samples_from_episodes(episodes, heatmap: str, index) -> list[Sample]:

@@ -73,19 +73,53 @@ def atomic_h5(path: Path, disk_bytes: int | None = None) -> Iterator[h5py.File]:
     except (OSError, RuntimeError) as exc:  # a full disk, a lost mount: one line, not HDF5's chained errors
         _close_quietly(handle)
         tmp.unlink(missing_ok=True)
-        reason, fix = _write_failure(exc)
-        raise SgcliError(f"{path}: cannot write it ({reason}); {fix}") from None
+        raise write_failure(path, exc, "--cache") from None
     except BaseException:
         _close_quietly(handle)
         tmp.unlink(missing_ok=True)
         raise
 
 
-def _write_failure(exc: BaseException) -> tuple[str, str]:
-    """Why a write failed and what to do, for the one line."""
-    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC or "errno = 28" in str(exc):
-        return "no space left on the device", "free disk space and rerun, or pass another --cache"
-    return " ".join(str(exc).split())[:160], "check the folder and its disk, or pass another --cache"
+def _write_failure(exc: BaseException, path: Path | None = None, option: str = "--cache") -> tuple[str, str]:
+    """Why a write failed and what to do, for the one line. A full disk is named as such also
+    where the library's error does not say so (torch's "file write failed"): when the disk
+    holding ``path`` has less than a MiB left."""
+    full = isinstance(exc, OSError) and exc.errno == errno.ENOSPC or "errno = 28" in str(exc)
+    if not full and path is not None:
+        try:
+            full = shutil.disk_usage(Path(path).parent).free < 2**20
+        except OSError:
+            pass
+    if full:
+        return "no space left on the device", f"free disk space and rerun, or pass another {option}"
+    if isinstance(exc, OSError) and exc.errno == errno.ENAMETOOLONG:
+        return "its name is too long for the file system", f"pass a shorter {option}"
+    return " ".join(str(exc).split())[:160], f"check the folder and its disk, or pass another {option}"
+
+
+def write_failure(path: Path, exc: BaseException, option: str) -> SgcliError:
+    """The one-line error of a failed write of ``path`` (``option`` names where it came from)."""
+    reason, fix = _write_failure(exc, path, option)
+    return SgcliError(f"{path}: cannot write it ({reason}); {fix}")
+
+
+def atomic_write_bytes(path: Path, data: bytes, option: str) -> Path:
+    """Write ``data`` to ``path`` through ``<path>.tmp`` and a rename; nothing is left on failure.
+
+    Raises:
+        SgcliError: the folder cannot be created or written, or the disk is full.
+    """
+    path = Path(path)
+    tmp = temporary_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise write_failure(path, exc, option) from None
+    return path
 
 
 def _check_free_space(path: Path, needed: int) -> None:
@@ -110,6 +144,17 @@ def check_writable(path: Path, option: str) -> None:
     """Refuse, before any work, a ``path`` that cannot be created: its nearest existing ancestor
     is a regular file, or a folder this process may not write (nothing is created here)."""
     path = Path(path)
+    for part in path.parts:
+        limit = 255  # NAME_MAX of Linux, macOS and Windows file systems
+        if len(part.encode()) > limit:
+            raise SgcliError(
+                f"{path}: a name of {len(part.encode())} bytes ({part[:24]}...), over the {limit} a file "
+                f"system takes; pass a shorter {option}"
+            )
+    try:
+        path.is_dir()
+    except OSError as exc:  # a path the system refuses to look up (too long in all, a loop)
+        raise write_failure(path, exc, option) from None
     if path.is_dir() and not path.is_file():
         if not os.access(path, os.W_OK):
             raise SgcliError(f"{path}: cannot write here, the folder is not writable; pass a writable {option}")
@@ -137,14 +182,14 @@ def atomic_text_lines(path: Path) -> Iterator:
         path.parent.mkdir(parents=True, exist_ok=True)
         handle = open(tmp, "w")
     except OSError as exc:
-        raise SgcliError(f"{path}: cannot write it ({exc}); pass a writable output folder") from None
+        raise write_failure(path, exc, "output folder") from None
     try:
         with handle:
             yield handle
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise SgcliError(f"{path}: cannot write it ({exc}); pass a writable output folder") from None
+        raise write_failure(path, exc, "output folder") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

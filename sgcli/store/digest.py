@@ -24,7 +24,7 @@ _BLOCK = 1 << 22
 
 
 @functools.lru_cache(maxsize=8)
-def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
+def _file_sha256(path: str, size: int, mtime_ns: int, ctime_ns: int) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(_BLOCK), b""):
@@ -33,9 +33,10 @@ def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
 
 
 def file_sha256(path: Path | str) -> str:
-    """Hex SHA-256 of a file's bytes (remembered per path, size and modification time)."""
+    """Hex SHA-256 of a file's bytes (remembered per path, size, modification and change time:
+    a file replaced with its modification time kept has another change time)."""
     stat = Path(path).stat()
-    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
 
 
 def checkpoint_digest(path: Path | str, digits: int) -> dict:

@@ -49,6 +49,28 @@ def episodes_name(split: str, fold: int | None, shots: int, seed: int, support_m
     return f"episodes-{split}{fold_part}-{shots}shot-s{seed}{mode_part}.h5"
 
 
+def episodes_file_bytes(n: int, shots: int, top_k: int) -> int:
+    """About how many bytes an episodes file of ``n`` episodes takes: 64 a name, 16 a ranked row."""
+    return n * (64 * (shots + 2) + 16 * top_k)
+
+
+def check_episodes_fit(path: Path, n: int, shots: int, top_k: int) -> None:
+    """Refuse at once a request for more episodes than the disk holds (``-n 99999999999999``
+    would otherwise draw episodes for hours before the file is refused)."""
+    import shutil
+
+    needed = episodes_file_bytes(n, shots, top_k)
+    folder = Path(path).parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    free = shutil.disk_usage(folder).free
+    if needed > free:
+        raise SgcliError(
+            f"-n {n}: the episodes file {Path(path).name} would need about {needed / 2**30:,.1f} GiB, "
+            f"{free / 2**30:,.1f} GiB free on the disk of {folder}; ask for fewer episodes"
+        )
+
+
 def write_episode_chunks(
     path: Path, n: int, shots: int, top_k: int, chunks: Iterable[EpisodeResults], attrs: Callable[[], dict]
 ) -> Path:
@@ -59,8 +81,8 @@ def write_episode_chunks(
     The datasets hold what one ``EpisodeResults`` of all the episodes would give; only
     ``above/rows``, whose length is known at the end, is stored in resizable HDF5 chunks.
     """
-    # on disk (a long run's episodes do not fit in memory); about 64 bytes a name, 16 a ranked row
-    with atomic_h5(path, disk_bytes=n * (64 * (shots + 2) + 16 * top_k)) as f:
+    # on disk (a long run's episodes do not fit in memory)
+    with atomic_h5(path, disk_bytes=episodes_file_bytes(n, shots, top_k)) as f:
         query = f.create_dataset("query", (n,), dtype=TEXT)
         class_id = f.create_dataset("class_id", (n,), np.int32)
         support_keys = f.create_dataset("support_keys", (n, shots), dtype=TEXT)
@@ -149,6 +171,46 @@ def check_episodes_sources(path: Path, results: EpisodeResults, candidates: Ragg
         raise SgcliError(
             f"{path}: scored from other candidates than {candidates.files[0]} now holds (its frames "
             "were segmented again since); rerun `sgcli score` with --force"
+        )
+
+
+def check_episodes_request(path: Path, results: EpisodeResults, key, split_definition: dict | None) -> None:
+    """Refuse an episodes file that does not hold what the request reads from it.
+
+    Its name says which episodes it should hold, but a file can be copied over another or its
+    split redefined since ``score`` wrote it: the file's own ``split``, ``fold``, ``shots`` and
+    ``seed`` must be the request's (``key``, an ``EpisodesKey``), and the split's definition
+    recorded when it was scored (``Dataset.split_definition``) must be the current one
+    (``split_definition``; files written before it was recorded are not checked).
+    """
+    attrs = results.attrs
+    fold = int(attrs.get("fold", -1))
+    stored = {
+        "split": str(attrs.get("split", "")),
+        "fold": None if fold < 0 else fold,
+        "shots": int(attrs.get("shots", -1)),
+        "seed": int(attrs.get("seed", -1)),
+    }
+    wanted = {"split": key.split, "fold": key.fold, "shots": key.shots, "seed": key.seed}
+    differ = [f"{name} {stored[name]!r} (asked: {wanted[name]!r})" for name in wanted if stored[name] != wanted[name]]
+    if differ:
+        raise SgcliError(
+            f"{path}: holds the episodes of {', '.join(differ)}: a copied or renamed file; delete it "
+            f"and rerun `sgcli score --split {key.split}` for these episodes"
+        )
+    recorded = str(attrs.get("split_definition", ""))
+    if not recorded or split_definition is None:
+        return
+    before = json.loads(recorded)
+    if before != split_definition:
+        changed = [
+            f"{name} {before.get(name)!r} -> {split_definition.get(name)!r}"
+            for name in ("scenes", "classes", "frames", "frames_sha256")
+            if before.get(name) != split_definition.get(name)
+        ]
+        raise SgcliError(
+            f"{path}: scored when split {key.split!r} was defined otherwise ({'; '.join(changed[:2])}): the "
+            f"split file changed since; rerun `sgcli score --split {key.split}`"
         )
 
 

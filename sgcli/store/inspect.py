@@ -217,6 +217,10 @@ def _verify_results(path: Path) -> CacheCheck:
     if not isinstance(data, dict) or not isinstance(data.get("runs"), list) or "config" not in data:
         raise SgcliError(f"{path}: not a results file of `sgcli evaluate` (no config and runs)")
     for i, run in enumerate(data["runs"]):
+        if not isinstance(run, dict):
+            problems.append(f"run {i}: not an object")
+            continue
+        problems.extend(f"run {i}: {p}" for p in _run_problems(run, data["config"]))
         rows_file = run.get("episodes_file")
         if rows_file and not Path(rows_file).is_file():
             problems.append(f"run {i}: its per-episode file {rows_file} is missing")
@@ -224,7 +228,45 @@ def _verify_results(path: Path) -> CacheCheck:
             lines = Path(rows_file).read_text().splitlines()
             if len(lines) != run.get("episodes"):
                 problems.append(f"run {i}: {len(lines)} per-episode rows for {run.get('episodes')} episodes")
+            unreadable = sum(not _json_object(line) for line in lines)
+            if unreadable:
+                problems.append(f"run {i}: {unreadable} per-episode row(s) of {rows_file} are not JSON objects")
     return CacheCheck("results", problems, RESULTS_ADVICE, f"{len(data['runs'])} runs")
+
+
+#: the figures of a run of ``evaluate`` (shares in [0, 1], or null where not measured)
+RUN_FIGURES = (
+    "miou", "fb_iou", "ap", "ap50", "ar1", "a_sem", "a_sem_gr", "a_sem_rule", "a_sem_gr_rule", "a_sem_oracle",
+    "a_sem_gr_oracle", "a_sem_rule_oracle", "a_sem_gr_rule_oracle", "a_sem_patch", "a_sem_patch_rule", "a_sem_patch_oracle", "present_precision", "present_recall",
+)  # fmt: skip
+
+
+def _run_problems(run: dict, config) -> list[str]:
+    """What is wrong with one run of a results file: figures that are not shares, an episode
+    count that is not a count, a split or shots that are not the configuration's."""
+    problems = []
+    for name in RUN_FIGURES:
+        value = run.get(name)
+        if value is not None and not (
+            isinstance(value, int | float) and not isinstance(value, bool) and 0.0 <= value <= 1.0
+        ):
+            problems.append(f"{name} {value!r} is not a share in [0, 1]")
+    episodes = run.get("episodes")
+    if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 0):
+        problems.append(f"episodes {episodes!r} is not a count")
+    if isinstance(config, dict):
+        if "split" in config and run.get("split") != config["split"]:
+            problems.append(f"split {run.get('split')!r}, the configuration's is {config['split']!r}")
+        if isinstance(config.get("shots"), list) and run.get("shots") not in config["shots"]:
+            problems.append(f"shots {run.get('shots')!r}, not among the configuration's {config['shots']}")
+    return problems
+
+
+def _json_object(line: str) -> bool:
+    try:
+        return isinstance(json.loads(line), dict)
+    except ValueError:
+        return False
 
 
 def candidate_attrs(path: Path) -> dict:

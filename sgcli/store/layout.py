@@ -86,8 +86,12 @@ class EpisodesKey:
             raise ConfigError(
                 f"support mode {self.support_mode!r}: choose {' or '.join(SUPPORT_MODES)}"
             )
-        if self.shots < 1 or self.seed < 0 or self.finetune_steps < 0 or (self.fold or 0) < 0:
-            raise ConfigError(f"episodes {self}: shots >= 1, seed, fold and fine-tune steps >= 0")
+        for option, value, least in (
+            ("--shots", self.shots, 1), ("--seed", self.seed, 0), ("--finetune-steps", self.finetune_steps, 0),
+            ("--fold", self.fold or 0, 0),
+        ):  # fmt: skip
+            if value < least:
+                raise ConfigError(f"{option} {value}: must be an integer >= {least}")
 
     @property
     def tag(self) -> str:

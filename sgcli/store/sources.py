@@ -6,8 +6,12 @@ of the frame's input files (``Dataset.frame_files``: images, labels, meta,
 grasps):
 
 - ``frames/source_stat``: SHA-256 of (path relative to the root, size,
-  modification time in ns) of each file: a few ``stat`` calls per frame,
-  cheap enough to check on every read;
+  modification time and inode change time in ns) of each file: a few
+  ``stat`` calls per frame, cheap enough to check on every read. The change
+  time is there because the modification time can be set back (``touch -r``,
+  ``cp -p``, ``rsync -t``, tar keep it): a file replaced with the same size
+  and modification time still has a new change time, which nothing but the
+  kernel sets;
 - ``frames/source_content``: SHA-256 of (relative path, SHA-256 of the
   bytes) of each file, computed when the frame is written (the stage reads
   those files then anyway; the operating system still holds them).
@@ -17,7 +21,8 @@ and the attr ``source_root`` (the dataset root it was computed from).
 A reader compares the stat digest of each frame it uses with the files now on
 disk; only where it differs (a regenerated root, another root with the same
 frame keys, a copy that changed the modification times) does it hash the
-contents, and a frame whose contents differ too is *changed*: the cache is
+contents (a copy, a move, a ``chmod`` also change the change time: they
+cost a content hash, not a refusal), and a frame whose contents differ too is *changed*: the cache is
 refused in one line that names the changed frames and the fix (``--force`` to
 rebuild, or the stage to rerun). A copy or move of the dataset (same bytes,
 another root or other mtimes) is accepted; the cost is one content hash of its
@@ -93,7 +98,9 @@ class FrameSources:
         for path in self._files(key):
             try:
                 st = path.stat()
-                digest.update(f"{_relative(self.root, path.resolve())}:{st.st_size}:{st.st_mtime_ns};".encode())
+                digest.update(
+                    f"{_relative(self.root, path.resolve())}:{st.st_size}:{st.st_mtime_ns}:{st.st_ctime_ns};".encode()
+                )
             except OSError:
                 digest.update(f"{_relative(self.root, path.resolve())}:missing;".encode())
         return digest.digest()[:DIGEST_BYTES]

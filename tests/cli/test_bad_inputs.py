@@ -39,6 +39,8 @@ EMBEDDINGS = f"{RUN}/embeddings.h5"
 SUPPORT_EMB = "cache/graspnet-kinect/supports-handcrafted.h5"
 INDEX = "cache/index/graspnet-kinect.h5"
 HEADS = f"{RUN}/heads-cpu.pt"
+RESULTS = f"{RUN}/results/results-train-s0.json"
+LONG = "x" * 300  # a file name longer than any file system takes
 
 
 def invoke(ws: Path, args: list) -> object:
@@ -263,6 +265,79 @@ def split_with_frames(ws: Path) -> None:
     (ws / "splits.json").write_text(json.dumps(splits))
 
 
+def edit_split(split: str, field: str, value):
+    """The split file's ``split`` redefined after the workspace was scored."""
+
+    def damage(ws: Path) -> None:
+        path = ws / "ds" / "splits.json"
+        splits = json.loads(path.read_text())
+        splits["splits"][split][field] = value
+        path.write_text(json.dumps(splits))
+
+    return damage
+
+
+def copy_file(source: str, target: str):
+    def damage(ws: Path) -> None:
+        shutil.copy2(ws / source, ws / target)
+
+    return damage
+
+
+def replace_keeping_mtime(rel: str, change: Callable[[Path], None]):
+    """``rel`` rewritten by ``change`` to other contents of the same size, its modification time
+    set back (as ``cp -p``, ``rsync -t`` and tar do): only its inode change time tells."""
+
+    def damage(ws: Path) -> None:
+        import os
+
+        path = ws / rel
+        before = path.stat()
+        change(path)
+        assert path.stat().st_size == before.st_size  # the case is what it says
+        os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+
+    return damage
+
+
+def other_pixels_same_size(path: Path) -> None:
+    """The png with one pixel changed, written at the same byte count: re-encoded at the
+    strongest compression, then padded to the old size with a text chunk before IEND."""
+    import struct
+    import zlib
+
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image[image.shape[0] // 2, image.shape[1] // 2] += 1
+    ok, encoded = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    data, size = encoded.tobytes(), path.stat().st_size
+    filler = size - len(data) - 12 - len(b"pad\0")  # a chunk: length, type and CRC, then its text
+    assert ok and filler >= 0, (len(data), size)
+    body = b"tEXt" + b"pad\0" + b"x" * filler
+    chunk = struct.pack(">I", len(body) - 4) + body + struct.pack(">I", zlib.crc32(body))
+    path.write_bytes(data[:-12] + chunk + data[-12:])  # IEND is the last 12 bytes
+
+
+def other_focal(path: Path) -> None:
+    meta = scipy.io.loadmat(str(path))
+    meta["intrinsic_matrix"] = meta["intrinsic_matrix"] * np.array([[1.1], [1.1], [1.0]])
+    scipy.io.savemat(str(path), {k: v for k, v in meta.items() if not k.startswith("__")})
+
+
+def trained_on_other_data(data: dict) -> None:
+    data["trained_on"]["data"] = "0" * 32
+    data["trained_on"]["episodes"]["split_definition"] = '{"classes": [9]}'
+
+
+def garble_results(ws: Path) -> None:
+    """The results JSON with figures no evaluation gives (a percentage where a share belongs, text)."""
+    path = ws / RESULTS
+    data = json.loads(path.read_text())
+    data["runs"][0]["miou"], data["runs"][0]["ap"] = 57.3, "high"
+    path.write_text(json.dumps(data))
+
+
 def restore(rel: str):
     """Repair: copy the file back from the pristine workspace (``PRISTINE`` is set per case)."""
 
@@ -335,6 +410,13 @@ def number_cases() -> list[Case]:
         ("grasp-finger-depth-negative", GRASP, "--finger-depth", -1, "--finger-depth"),
         ("grasp-depth-factor-zero", GRASP, "--depth-factor", 0, "depth factor"),
         ("grasp-depth-factor-negative", GRASP, "--depth-factor", -1000, "depth factor"),
+        # issue 27: values of the wrong type are one line too, not Typer's usage box
+        ("score-episodes-fractional", SCORE, "-n", 1.5, "--episodes"),
+        ("train-epochs-fractional", TRAIN, "--epochs", 2.5, "--epochs"),
+        ("train-lr-inf", TRAIN, "--lr", "inf", "--lr"),
+        ("score-seed-negative", SCORE, "--seed", -1, "--seed -1"),
+        ("propose-limit-zero", [*PROPOSE, "--force"], "--limit", 0, "--limit"),
+        ("score-episodes-beyond-the-disk", SCORE, "-n", 99999999999999, "fewer episodes"),
     ]
     good = {"--threshold": 0.5}  # the commands that need the option get a valid value
     return [
@@ -445,7 +527,43 @@ def cases() -> list[Case]:
         Case("add-mask-png-corrupt", "supports", swap(ADD, "--mask", "WS/c.png"), ADD, corrupt_png("mask.png", "c.png"), needle="c.png"),
         Case("add-mask-empty-file", "supports", swap(ADD, "--mask", "WS/small.png"), ADD, write("small.png", b""), needle="small.png"),
     ]
-    return cache_cases + unwritable + immutable + checkpoints + dataset_files + support_sets + number_cases()
+    # issue 27: results that know what they were computed from
+    stale = [
+        Case("evaluate-split-classes-edited", "stale", EVALUATE, None, edit_split("train", "classes", [0, 1]),
+             restore("ds"), "split file changed"),  # fmt: skip
+        Case("train-split-scene-moved", "stale", TRAIN, None, edit_split("train", "scenes", [0]), restore("ds"),
+             "split file changed"),  # fmt: skip
+        Case("evaluate-episodes-copied-over-another-seed", "stale", [*EVALUATE, "--seed", 1], EVALUATE,
+             copy_file(EPISODES, f"{RUN}/episodes-train-1shot-s1.h5"), delete(f"{RUN}/episodes-train-1shot-s1.h5"),
+             "seed 0 (asked: 1)"),  # fmt: skip
+        Case("score-meta-replaced-mtime-kept", "stale", SCORE, None,
+             replace_keeping_mtime(f"ds/{FRAME}/meta/0001.mat", other_focal), restore("ds"), "computed from other data"),  # fmt: skip
+        Case("score-depth-replaced-mtime-kept", "stale", SCORE, None,
+             replace_keeping_mtime(f"ds/{FRAME}/depth/0001.png", other_pixels_same_size), restore("ds"),
+             "computed from other data"),  # fmt: skip
+        Case("train-resume-other-data", "stale", [*TRAIN_OUT[:-1], "WS/bad.pt", "--epochs", 2],
+             [*TRAIN_OUT[:-1], "WS/bad.pt", "--epochs", 2, "--force"], heads_with(trained_on_other_data),
+             needle="--force"),  # fmt: skip
+    ]
+    stale += [
+        Case("evaluate-embeddings-truncated", "caches", EVALUATE, None, truncate(EMBEDDINGS), restore(EMBEDDINGS), "embeddings"),
+        Case("verify-results-garbled", "caches", ["cache", "verify", f"WS/{RESULTS}"], None, garble_results,
+             restore(RESULTS), "results"),  # fmt: skip
+        Case("train-out-name-too-long", "places", [*TRAIN, "--out", f"WS/{LONG}.pt"], TRAIN_OUT, needle="shorter --out"),
+        Case("evaluate-out-name-too-long", "places", [*EVALUATE, "--out", f"WS/{LONG}"], EVALUATE, needle="shorter --out"),
+        Case("grasp-out-name-too-long", "places", swap(GRASP, "--out", f"WS/{LONG}.json"), GRASP, needle="shorter --out"),
+        # units and geometry where they enter
+        Case("grasp-depth-factor-contradicts-meta", "dataset", swap(GRASP, "--depth-factor", 10000), GRASP, needle="factor_depth"),
+        Case("grasp-principal-point-outside", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP,
+             write("K.json", '{"fx": 100, "fy": 100, "cx": 3000, "cy": -500}'), needle="principal point"),  # fmt: skip
+        Case("grasp-intrinsics-transposed", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP,
+             write("K.json", "[[100, 0, 0], [0, 100, 0], [48, 36, 1]]"), needle="transposed"),  # fmt: skip
+        Case("grasp-intrinsics-last-row", "dataset", swap(GRASP, "--intrinsics", "WS/K.json"), GRASP,
+             write("K.json", "[[100, 0, 48], [0, 100, 36], [0, 0, 0]]"), needle="K.json"),  # fmt: skip
+        Case("grasp-depth-npy-in-millimetres", "dataset", swap(GRASP, "--depth", "WS/d.npy"), GRASP,
+             depth_file("d.npy", 350.0), needle="median depth"),  # fmt: skip
+    ]
+    return cache_cases + unwritable + immutable + checkpoints + dataset_files + support_sets + number_cases() + stale
 
 
 CASES = cases()
@@ -455,7 +573,7 @@ KINDS = sorted({c.kind for c in CASES})
 
 def test_the_corpus_covers_every_kind_and_command():
     assert len(CASES) >= 60 and len({c.id for c in CASES}) == len(CASES)
-    assert KINDS == ["caches", "checkpoints", "dataset", "numbers", "places", "supports"]
+    assert KINDS == ["caches", "checkpoints", "dataset", "numbers", "places", "stale", "supports"]
     commands = {c.bad[0] if c.bad[0] not in ("support", "cache") else " ".join(c.bad[:2]) for c in CASES}
     assert commands == {"synth", "propose", "score", "train-heads", "evaluate", "show", "grasp", "support add", "cache verify"}
 
@@ -556,3 +674,34 @@ def test_evaluate_says_nothing_for_a_moved_copy_or_an_old_checkpoint(workspace, 
     result = invoke(ws_again, ["evaluate", GN, *C, "--split", "train", "--heads", "WS/old.pt"])
     assert result.exit_code == 0, result.output
     assert heads_warnings(result) == []
+
+
+def test_a_resumed_checkpoint_keeps_its_record_and_appends_its_runs(workspace, tmp_path):
+    # issue 27: trained_on names the data the heads were created on and is never rewritten; every
+    # run that trains them more is appended to ``history``; --force starts a new record
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws, symlinks=True)
+    first = torch.load(ws / HEADS, weights_only=True)
+    assert first["trained_on"]["episodes"]["file"] == Path(EPISODES).name
+    assert first["trained_on"]["episodes"]["split_definition"]  # the split as it was scored
+    assert [h["epochs"] for h in first["history"]] == [1]
+    assert invoke(ws, swap(TRAIN, "--epochs", 2)).exit_code == 0
+    resumed = torch.load(ws / HEADS, weights_only=True)
+    assert resumed["trained_on"] == {**first["trained_on"], "root": resumed["trained_on"]["root"]}
+    assert [h["epochs"] for h in resumed["history"]] == [1, 2]
+    assert resumed["epochs"]["quality"] == 2
+    assert invoke(ws, [*swap(TRAIN, "--epochs", 1), "--force"]).exit_code == 0
+    fresh = torch.load(ws / HEADS, weights_only=True)
+    assert [h["epochs"] for h in fresh["history"]] == [1] and fresh["epochs"]["quality"] == 1
+
+
+def test_resume_difference_names_what_changed():
+    from sgcli.grasp.checkpoint import resume_difference
+
+    record = {"dataset": "graspnet", "root": "/a", "sources": "s", "data": "d",
+              "episodes": {"file": "e.h5", "split": "train", "shots": 1, "seed": 0, "sources": "c", "split_definition": "x"}}  # fmt: skip
+    assert resume_difference(record, {**record, "root": "/moved"}) is None  # a moved copy: the same data
+    other = {**record, "data": "D", "episodes": {**record["episodes"], "shots": 5, "sources": "C"}}
+    why = resume_difference(record, other)
+    assert "shots 1 -> 5" in why and "candidates changed" in why and "training frames" in why
+    assert resume_difference(record, {**record, "dataset": "ocid"}) == "dataset 'graspnet' -> 'ocid'"

@@ -85,3 +85,63 @@ def test_debug_shows_the_traceback(tmp_path):
         app, ["--debug", "data", "info", "graspnet", "--root", tmp_path / "none"]
     )
     assert result.exit_code != 0 and result.exception is not None
+
+
+def test_info_reuses_the_index_and_shows_no_progress_for_a_quick_pass(tmp_path, monkeypatch):
+    """`data info` caches the instance index in ./cache by default and reads it on the next call;
+    indexing 8 frames takes well under a second, so no progress line (issue 28 item 6)."""
+    from sgcli.datasets.graspnet import GraspNetDataset
+
+    root = tmp_path / "ds"
+    assert invoke("synth", root, "--scenes", 4, "--frames", 2, "--size", "96x72").exit_code == 0
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("SGCLI_CACHE", raising=False)
+    first = runner.invoke(app, ["data", "info", "graspnet", "--root", str(root)])  # not --quiet
+    assert first.exit_code == 0, first.output
+    assert "indexing labels" not in first.output
+    assert (tmp_path / "cache" / "index" / "graspnet-kinect.h5").is_file()
+    read = []
+    original = GraspNetDataset.read_instances
+    monkeypatch.setattr(GraspNetDataset, "read_instances", lambda self, key: read.append(key) or original(self, key))
+    again = runner.invoke(app, ["data", "info", "graspnet", "--root", str(root)])
+    assert again.exit_code == 0 and again.output == first.output
+    assert read == []  # every frame came from the index
+
+
+def test_progress_of_a_quick_pass_waits_for_its_delay(monkeypatch):
+    """`progress_bar(..., delay=s)` in a log: nothing in the first s seconds, nothing at all for a
+    pass done by then; a slower pass prints its lines after, with its rate from its start."""
+    from sgcli.cli import _console
+
+    now, printed = [0.0], []
+    monkeypatch.setattr(_console.err_console, "print", lambda text, **kw: printed.append(text))
+    quick = _console._Lines("indexing labels", 10.0, 10.0, clock=lambda: now[0], delay=1.0)
+    for done in range(1, 19):
+        now[0] += 0.002
+        quick(done, 18)
+    assert printed == []  # 18 frames in 0.04 s: no line
+    slow = _console._Lines("indexing labels", 10.0, 10.0, clock=lambda: now[0], delay=1.0)
+    for done in range(1, 11):
+        now[0] += 0.25
+        slow(done, 10)
+    assert printed[0].startswith("indexing labels: 4/10 (40%)")  # the first line once 1 s has passed
+    assert printed[-1].startswith("indexing labels: 10/10 (100%), 4.00 it/s")  # the rate of the whole pass
+
+
+def test_a_missing_root_names_the_download_page_and_the_demo(monkeypatch):
+    """One line: the flag, the variable, where the data is downloaded, how to try without it."""
+    pages = {
+        "graspnet": ["https://graspnet.net/datasets.html"],
+        "ocid": [
+            "https://www.acin.tuwien.ac.at/en/vision-for-robotics/software-tools/object-clutter-indoor-dataset/",
+            "https://github.com/stefan-ainetter/grasp_det_seg_cnn",
+        ],
+    }
+    for dataset, env in (("graspnet", "GRASPNET_ROOT"), ("ocid", "OCID_ROOT")):
+        monkeypatch.delenv(env, raising=False)
+        result = invoke("data", "info", dataset)
+        assert result.exit_code == 2, result.output
+        (line,) = result.output.strip().splitlines()
+        assert line.startswith(f"error: no dataset root for {dataset}: pass --root DIR or set {env}")
+        assert all(page in line for page in pages[dataset]), line
+        assert "`make demo`" in line and "`sgcli synth DIR`" in line

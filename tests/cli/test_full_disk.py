@@ -88,3 +88,59 @@ def test_a_full_temporary_disk_during_evaluate_is_one_clear_error(small_disk, mo
     finally:
         collector.close()  # (an open file keeps the tmpfs busy)
     assert not list(small_disk.iterdir())
+
+
+def fill(folder: Path) -> None:
+    """Take every free byte of the small disk (a filler file written until the disk refuses)."""
+    import os
+
+    fd = os.open(folder / "filler", os.O_WRONLY | os.O_CREAT)
+    try:
+        while os.write(fd, b"\0" * 512):
+            pass
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def test_a_full_disk_under_every_writer_is_named_as_such(tmp_path, small_disk):
+    # train-heads' checkpoint, evaluate's report, grasp's overlay and support add's pictures:
+    # one line that says the disk is full (not libpng's "Write Error" or a folder's permissions),
+    # exit 2, and nothing half-written left on the disk
+    root, cache = tmp_path / "ds", tmp_path / "cache"
+    common = ["--root", root, "--cache", cache]
+    steps = [
+        ("synth", root, "--scenes", 4, "--frames", 2, "--classes", 8, "--size", "96x72", "--seed", 3),
+        ("propose", "graspnet", *common),
+        ("score", "graspnet", *common, "--split", "train", "-n", 6),
+        ("evaluate", "graspnet", *common, "--split", "train"),
+    ]
+    for step in steps:
+        done = sgcli(*step)
+        assert done.returncode == 0, (step, done.stderr)
+    frame = root / "scenes/scene_0000/kinect"
+    mask = tmp_path / "mask.png"
+    import cv2
+
+    label = cv2.imread(str(frame / "label/0000.png"), -1)
+    cv2.imwrite(str(mask), ((label == label.max()) * 255).astype("uint8"))
+    fill(small_disk)
+    before = sorted(p.name for p in small_disk.iterdir())
+    grasp_in = ["--rgb", frame / "rgb/0000.png", "--depth", frame / "depth/0000.png", "--intrinsics", frame / "meta/0000.mat"]
+    support = ["--support", f"{frame / 'rgb/0001.png'}:{mask}"]
+    commands = [
+        ("train-heads", "graspnet", *common, "--epochs", 1, "--validation-fraction", 0, "--out", small_disk / "new.pt"),
+        ("evaluate", "graspnet", *common, "--split", "train", "--report", small_disk / "report"),
+        ("grasp", *grasp_in, *support, "--out", tmp_path / "grasp.json", "--overlay", small_disk / "o.png"),
+        ("support", "add", "mug", frame / "rgb/0000.png", "--mask", mask, "--supports-dir", small_disk / "supports"),
+    ]
+    for command in commands:
+        result = sgcli(*command)
+        assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+        # the one error line (evaluate warns of the split's empty class before it)
+        errors = [line for line in result.stderr.strip().splitlines() if not line.startswith("warning: ")]
+        assert len(errors) == 1 and "no space left on the device" in errors[0], result.stderr
+        left = sorted(p.name for p in small_disk.rglob("*") if p.is_file() and p.name != "filler")
+        assert not left, (command[0], left)
+    assert sorted(p.name for p in small_disk.iterdir() if p.is_file()) == [n for n in before if n == "filler"]

@@ -20,6 +20,7 @@ import torch
 from typer.testing import CliRunner
 
 from sgcli.cli import app
+from sgcli.store.sources import STAT_COLUMN
 
 TRIALS = 3  # kill points per stage
 FRAME = "scenes/scene_0000/kinect"
@@ -122,12 +123,20 @@ def contents(path: Path, ws: Path):
         out = {}
         with h5py.File(path, "r") as f:
             out["attrs"] = {k: str(v) for k, v in f.attrs.items() if k != "source_root"}
-            f.visititems(lambda name, obj: out.__setitem__(name, _array(obj[()])) if isinstance(obj, h5py.Dataset) else None)
+            # the stat fingerprints (size, modification and change time of each frame's files) are
+            # the workspace copy's own: every copy has other change times
+            f.visititems(
+                lambda name, obj: out.__setitem__(name, _array(obj[()]))
+                if isinstance(obj, h5py.Dataset) and name != STAT_COLUMN
+                else None
+            )
         return out
     if path.suffix == ".pt":
         data = _plain(torch.load(path, weights_only=True))
         if "trained_on" in data:  # the absolute dataset root is run-dependent, as source_root is
             data["trained_on"]["root"] = data["trained_on"]["root"].replace(str(ws.resolve()), "WS")
+        for entry in data.get("history", []):
+            entry["root"] = str(entry["root"]).replace(str(ws.resolve()), "WS")
         return data
     if path.suffix in (".json", ".jsonl", ".md", ".html"):
         text = path.read_text().replace(str(ws), "WS")

@@ -48,8 +48,8 @@ def test_help_synth_data_and_cache_do_not_import_torch(tmp_path):
     result = run_fresh(
         ["--help"],
         ["--quiet", "synth", root, "--scenes", 4, "--frames", 2, "--classes", 6, "--size", "96x72"],
-        ["--quiet", "data", "info", "graspnet", "--root", root],
-        ["--quiet", "data", "episodes", "graspnet", "--root", root, "--split", "10i", "--fold", 0, "-n", 2],
+        ["--quiet", "data", "info", "graspnet", "--root", root, "--cache", cache],
+        ["--quiet", "data", "episodes", "graspnet", "--root", root, "--cache", cache, "--split", "10i", "--fold", 0, "-n", 2],
         ["--quiet", "cache", "ls", "--cache", cache],
         ["data", "--help"],
         ["cache", "--help"],

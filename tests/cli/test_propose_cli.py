@@ -48,6 +48,29 @@ def test_propose_then_cache_ls_and_verify(synth_root, predictions, tmp_path):
     assert names == ["candidates-coco-json.shard-0-of-2.h5", "candidates-coco-json.shard-1-of-2.h5"]
 
 
+def test_a_cached_rerun_reports_the_cached_figures(synth_root, predictions, tmp_path):
+    """A rerun over cached frames says so and gives the file's figures, not "0.0 of 0.0" (issue 28)."""
+    import re
+
+    from sgcli.store.candidates import CandidateStore
+
+    base = ["propose", "graspnet", "--root", synth_root, "--segmentator", "coco-json", "--predictions", predictions]
+    base += ["--cache", tmp_path, "--split", "train"]
+    figures = re.compile(r"(\d+\.\d) candidates/frame kept of (\d+\.\d) proposed")
+    first = invoke(*base, "--limit", 3)
+    assert first.exit_code == 0 and "3 frames (3 new)," in first.output, first.output
+    again = invoke(*base, "--limit", 3)
+    assert again.exit_code == 0 and "3 frames, all cached (reused, none segmented again)" in again.output, again.output
+    assert figures.search(again.output).groups() == figures.search(first.output).groups()
+    assert float(figures.search(again.output).group(1)) > 0 and " s/frame" not in again.output  # no speed: no work
+    more = invoke(*base, "--limit", 5)
+    assert more.exit_code == 0 and "5 frames (2 new, 3 cached)," in more.output, more.output
+    with CandidateStore(tmp_path / "graspnet-kinect" / "candidates-coco-json.h5") as store:
+        kept, raw = store.n_candidates, int(store.table.read("frames/n_raw").sum())
+        assert len(store.keys) == 5
+    assert figures.search(more.output).groups() == (f"{kept / 5:.1f}", f"{raw / 5:.1f}")
+
+
 def test_propose_bad_input(synth_root, predictions, tmp_path):
     base = ["propose", "graspnet", "--root", synth_root, "--cache", tmp_path / "c"]
     not_coco = tmp_path / "not_coco.json"

@@ -273,13 +273,13 @@ def test_demo_on_slurm_equals_the_local_run(slurm_cluster, tmp_path):
     (log2,) = (disrupted / "jobs" / "logs").glob(f"propose-{propose['id']}_2.log")
     text2 = log2.read_text()
     assert text2.count("sgcli slurm: propose task 2") == 2 and "(restart 1)" in text2
-    rerun = re.search(r"(\d+) frames\s+\((\d+) new\)", text2)
+    rerun = re.search(r"(\d+) frames\s+\((\d+) new[,)]", text2)  # "(14 new, 18 cached)"
     assert rerun and int(rerun[1]) == FRAMES_PER_SHARD and int(rerun[2]) <= FRAMES_PER_SHARD - 16, text2
     # the cancelled task resubmitted by resume: a new array job of task 1, after the frames kept
     cancelled_log = disrupted / "jobs" / "logs" / f"propose-{propose['id']}_1.log"
-    assert "CANCELLED" in cancelled_log.read_text() and "new)" not in cancelled_log.read_text()
+    assert "CANCELLED" in cancelled_log.read_text() and not re.search(r"frames\s+\(\d+ new", cancelled_log.read_text())
     resumed_log = (disrupted / "jobs" / "logs" / f"propose-{resumed['jobs'][0]['id']}_1.log").read_text()
-    new = re.search(r"(\d+) frames\s+\((\d+) new\)", resumed_log)
+    new = re.search(r"(\d+) frames\s+\((\d+) new[,)]", resumed_log)
     assert new and int(new[1]) == FRAMES_PER_SHARD and int(new[2]) == FRAMES_PER_SHARD - kept, resumed_log
     assert kept >= 16  # the first chunk, and what SIGTERM flushed
 

@@ -137,7 +137,9 @@ def test_killed_run_resumes_to_the_same_file(setup, synth_root, tmp_path, kill_f
     assert not target.exists()  # nothing under the final name
     resumed = propose_cmd(synth_root, predictions, tmp_path / "run")
     assert resumed.returncode == 0, resumed.stderr
-    n_new = int(re.search(r"\((\d+) new\)", resumed.stdout.replace("\n", " ")).group(1))
+    said = resumed.stdout.replace("\n", " ")  # "N frames (k new)", "(k new, m cached)" or "all cached"
+    found = re.search(r"\((\d+) new[,)]", said)
+    n_new = int(found.group(1)) if found else 0 if "all cached" in said else None
     n_all = len(dataset.frame_refs())
     assert {"all": n_new == n_all, "some": 0 < n_new < n_all, "none": n_new == 0}[redone], n_new
     assert_same_datasets(datasets_of(target), datasets_of(reference.path))

@@ -223,3 +223,31 @@ def test_damaged_cache_names_the_file_and_the_fix(tmp_path, damage):
         RaggedTable([path], "t/1", ("value",))
     with pytest.raises(SgcliError, match=r"t\.h5: .*(delete it|--force)"):
         write_frames(path, ["k00"])
+
+
+def test_a_file_replaced_with_its_modification_time_kept_is_noticed_and_a_copy_is_not(tmp_path):
+    # issue 27: the stat digest holds the inode change time, which `touch -r`, `cp -p` and
+    # `rsync -t` cannot set back; where it differs the contents decide
+    import os
+
+    from sgcli.store.sources import FrameSources
+
+    frame = tmp_path / "a.bin"
+    frame.write_bytes(b"depth-1")
+    sources = FrameSources(tmp_path, lambda key: [frame])
+    stat, content = sources.stat("k"), sources.content("k")
+    kept = frame.stat()
+    frame.write_bytes(b"depth-2")  # other contents, the same size
+    os.utime(frame, ns=(kept.st_atime_ns, kept.st_mtime_ns))
+    assert frame.stat().st_size == kept.st_size and frame.stat().st_mtime_ns == kept.st_mtime_ns
+    fresh = FrameSources(tmp_path, lambda key: [frame])
+    assert fresh.stat("k") != stat
+    assert fresh.changed(["k"], [np.frombuffer(stat, np.uint8)], [np.frombuffer(content, np.uint8)]) == ["k"]
+
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    shutil.copy2(frame, copy / "a.bin")  # the same bytes elsewhere: another change time, accepted
+    moved = FrameSources(copy, lambda key: [copy / "a.bin"])
+    now = FrameSources(tmp_path, lambda key: [frame])
+    assert moved.stat("k") != now.stat("k")
+    assert moved.changed(["k"], [np.frombuffer(now.stat("k"), np.uint8)], [np.frombuffer(now.content("k"), np.uint8)]) == []
