@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from sgcli.datasets.imageio import decode_image, read_rgb, write_png
-from sgcli.errors import ConfigError, DataError, SgcliError
+from sgcli.errors import ConfigError, DataError, SgcliError, warn
 from sgcli.segment.grabcut import grabcut_foreground
 from sgcli.store.atomic import atomic_write_text, check_writable
 from sgcli.structures.supports import SupportPicture
@@ -96,6 +96,28 @@ def grabcut_box_mask(rgb: np.ndarray, box: tuple[float, float, float, float]) ->
     return out & rect
 
 
+#: a box support's mask covering at least this share of its box is the box, not an object in it
+BOX_FILLED = 0.9
+
+
+def box_mask_warning(mask: np.ndarray, box: tuple[float, float, float, float], shape: tuple[int, int]) -> str | None:
+    """One line when a box support's mask is (nearly) its whole box: GrabCut found no object
+    boundary inside it (a box of empty table, or one drawn tight with no background to model), so
+    the support would show the background as much as the object. None otherwise."""
+    rect = box_rectangle(shape, box)
+    if not rect.any():
+        return None
+    share = float((mask & rect).sum()) / float(rect.sum())
+    if share < BOX_FILLED:
+        return None
+    shown = ",".join(f"{v:g}" for v in box)
+    return (
+        f"box {shown}: its mask covers {100 * share:.0f} % of the box, so it is the box, not an object in it "
+        "(empty table, or a box with no margin); draw the box around the object with some background, "
+        "or pass --mask"
+    )
+
+
 def read_mask(path: Path) -> np.ndarray:
     """A mask image (any non-zero pixel, in any channel, is the target) -> (H, W) bool."""
     path = Path(path)
@@ -137,6 +159,10 @@ def add_support(
         target = grabcut_box_mask(rgb, box)
         source = f"GrabCut in box {list(box)} (no SAM checkpoint; {GRABCUT_ITERATIONS} iterations, OpenCV seed 0)"
     SupportPicture(rgb, target, str(image))  # validates size and emptiness
+    if box is not None:
+        message = box_mask_warning(target, box, rgb.shape[:2])
+        if message:
+            warn(message)
     folder = Path(base) / name
     index_path = folder / "support.json"
     index = read_index(index_path) if index_path.is_file() else {"name": name, "pictures": []}

@@ -403,3 +403,30 @@ def test_pipeline_hubness_is_validated_and_kept():
     assert Pipeline(hubness="csls").hubness == "csls"
     with pytest.raises(ConfigError, match="hubness"):
         Pipeline(hubness="mean")
+
+
+def test_a_box_support_of_background_is_warned_in_one_line(tmp_path):
+    # issue 28: a box around empty table gives a mask that is the box itself; support add says so
+    # in one line naming the box (and still adds it: a box-shaped object may fill its box)
+    import warnings
+
+    import cv2
+
+    from sgcli.errors import SgcliWarning
+    from sgcli.support import add_support
+
+    rng = np.random.default_rng(0)
+    table = np.clip(rng.normal(120, 6, (120, 160, 3)), 0, 255).astype(np.uint8)  # textured, no object
+    scene = table.copy()
+    cv2.circle(scene, (80, 60), 18, (200, 40, 40), -1)  # a red object on the same table
+    for name, picture, box in (("empty", table, (40, 30, 60, 50)), ("object", scene, (50, 30, 60, 60))):
+        path = tmp_path / f"{name}.png"
+        cv2.imwrite(str(path), picture[..., ::-1])
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            add_support(tmp_path / "supports", name, path, box=box)
+        said = [str(w.message) for w in caught if issubclass(w.category, SgcliWarning)]
+        if name == "empty":
+            assert len(said) == 1 and said[0].startswith("box 40,30,60,50:") and "--mask" in said[0], said
+        else:
+            assert said == [], said

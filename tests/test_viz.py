@@ -12,7 +12,6 @@ import pytest
 from typer.testing import CliRunner
 
 from sgcli.cli import app
-from sgcli.cli.show import show
 from sgcli.datasets.registry import open_dataset
 from sgcli.report import drawing as viz
 from sgcli.report import episode_details, render_episode, write_report
@@ -20,9 +19,6 @@ from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import read_episodes
 from sgcli.store.layout import CacheLayout
 from sgcli.structures import rle as rle_utils
-
-if "show" not in [c.name for c in app.registered_commands]:  # until sgcli.cli registers it
-    app.command("show")(show)
 
 runner = CliRunner()
 SIZE = (160, 120)  # synthetic frame width, height

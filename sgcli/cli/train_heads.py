@@ -28,7 +28,7 @@ from sgcli.cli.options import (
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.grasp.bins import WIDTH_CLASSES
 from sgcli.grasp.heads import HEADS, LR_SCHEDULES, PRESETS, UPSAMPLE
-from sgcli.grasp.targets import MAPS, PATCHES, SELECTIONS
+from sgcli.grasp.targets import DEPTH_FILLS, MAPS, PATCHES, SELECTIONS
 from sgcli.grasp.train import AUGMENTATIONS, HEATMAP_SOURCES, KEEP, LOSS_REGIONS
 from sgcli.stages.train_heads import TrainHeadsRequest, run_train_heads
 
@@ -57,6 +57,7 @@ def train_heads_command(
     augment: Annotated[str, typer.Option(help=f"Augmentation: {', '.join(AUGMENTATIONS)} (fsg: zoom 1-1.35 and rotation +-5 degrees; flip: flips and translation; rotate: flips, zoom and any rotation).")] = "fsg",
     upsample: Annotated[str | None, typer.Option(help=f"Decoder upsampling: {' or '.join(UPSAMPLE)} (default: the preset's, bilinear as FSG-Net).")] = None,
     lr_schedule: Annotated[str | None, typer.Option(help=f"Learning rate over the epochs: {' or '.join(LR_SCHEDULES)} (default: the preset's; cpu: cosine, paper: constant).")] = None,
+    depth_fill: Annotated[choice(DEPTH_FILLS), typer.Option(help="Missing depth in the heads' input: inpaint (GG-CNN's Navier-Stokes inpainting) or median (the frame's median, before the option).")] = "inpaint",
     force: Annotated[bool, typer.Option(help="Train afresh over an existing checkpoint instead of resuming it.")] = False,
     device: DeviceOpt = "cpu",
     root: RootOpt = None,
@@ -74,7 +75,7 @@ def train_heads_command(
     request = TrainHeadsRequest(
         reader, cache, split, preset, epochs, chosen, heatmap, shots, seed, segmentator,
         embedder, out, batch_size, lr, device, loss_region, validation_fraction, keep,
-        width_classes, patch, grasp_maps, selection, augment, upsample, lr_schedule, force,
+        width_classes, patch, grasp_maps, selection, augment, upsample, lr_schedule, force, depth_fill,
     )  # fmt: skip
     say = err_console if as_json else console  # --json: stdout holds the JSON only
     with progress_bar("train") as bar:

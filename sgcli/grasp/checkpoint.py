@@ -103,6 +103,9 @@ class HeadsCheckpoint:
     #: augmentation; checkpoints written before these options read as the rules of then
     targets: dict = field(default_factory=lambda: {"patch": "sgcli", "maps": "target", "selection": "top"})
     augmentation: str = "flip"
+    #: how missing depth entered the heads (``sgcli.grasp.targets.DEPTH_FILLS``); checkpoints
+    #: written before the option filled it with the median
+    depth_fill: str = "median"
     #: :func:`trained_on` of the training data ({} in checkpoints written before it); set when
     #: the checkpoint is created and never rewritten: a resume must be on the same data
     trained_on: dict = field(default_factory=dict)
@@ -143,6 +146,7 @@ class HeadsCheckpoint:
                     "loss_region": self.loss_region,
                     "targets": self.targets,
                     "augmentation": self.augmentation,
+                    "depth_fill": self.depth_fill,
                     "trained_on": self.trained_on,
                     "history": self.history,
                 },
@@ -196,6 +200,7 @@ class HeadsCheckpoint:
                 data.get("loss_region", "all"),
                 data.get("targets", {"patch": "sgcli", "maps": "target", "selection": "top"}),
                 data.get("augmentation", "flip"),
+                data.get("depth_fill", "median"),
                 dict(data.get("trained_on", {})),
                 [dict(h) for h in data.get("history", [])],
             )

@@ -52,7 +52,7 @@ class GraspPredictor:
         """
         ck = self.checkpoint
         grid = WorkGrid.for_frame(depth.shape[0], depth.shape[1], ck.preset.long_side)
-        maps = self.maps(head_inputs(depth, heatmap, grid))
+        maps = self.maps(head_inputs(depth, heatmap, grid, ck.depth_fill))
         return decode_grasp(
             maps["quality"], maps["angle"], maps["width"], grid, ck.bins, depth, fx, rng or self.rng
         )
@@ -63,7 +63,7 @@ class GraspPredictor:
         centre, e.g. to compare them with a fixed angle and width at the same point."""
         ck = self.checkpoint
         grid = WorkGrid.for_frame(depth.shape[0], depth.shape[1], ck.preset.long_side)
-        maps = self.maps(head_inputs(depth, heatmap, grid))
+        maps = self.maps(head_inputs(depth, heatmap, grid, ck.depth_fill))
         gx = min(max(int(round(x * grid.scale)), 0), grid.grid_width - 1)
         gy = min(max(int(round(y * grid.scale)), 0), grid.grid_height - 1)
         q = softmax(maps["quality"][:, : grid.grid_height, : grid.grid_width].astype(np.float64))[1]
@@ -81,7 +81,7 @@ class GraspPredictor:
         :meth:`grasp`'s first, then alternatives by decreasing Q_f."""
         ck = self.checkpoint
         grid = WorkGrid.for_frame(depth.shape[0], depth.shape[1], ck.preset.long_side)
-        maps = self.maps(head_inputs(depth, heatmap, grid))
+        maps = self.maps(head_inputs(depth, heatmap, grid, ck.depth_fill))
         return decode_grasps(
             maps["quality"], maps["angle"], maps["width"], grid, ck.bins, depth, fx, rng or self.rng, k
         )

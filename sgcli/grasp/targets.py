@@ -112,21 +112,54 @@ class WorkGrid:
         return out
 
 
-def head_inputs(depth: np.ndarray, heatmap: np.ndarray, grid: WorkGrid) -> np.ndarray:
+#: how missing depth enters the heads (``head_inputs``): ``inpaint`` (GG-CNN's
+#: ``DepthImage.inpaint``, OpenCV's Navier-Stokes inpainting, the default) or ``median``
+#: (the frame's median depth: the rule of checkpoints written before the option)
+DEPTH_FILLS = ("inpaint", "median")
+
+
+def head_inputs(depth: np.ndarray, heatmap: np.ndarray, grid: WorkGrid, depth_fill: str = "inpaint") -> np.ndarray:
     """(2, Hp, Wp) float32: centred depth and the heatmap in [0, 1].
+
+    Missing depth (a real sensor's holes at object edges and on dark or shiny surfaces) is
+    filled by ``depth_fill`` (:data:`DEPTH_FILLS`). ``median`` puts the frame's median depth
+    there, a false edge around every hole; ``inpaint`` follows GG-CNN (``DepthImage.inpaint``):
+    on the heads' grid, where each cell is the mean of its valid pixels, the cells without one
+    are filled by Navier-Stokes inpainting (radius 1) over a one-cell mirrored border, the
+    depth scaled to [-1, 1] for it and back.
 
     Args:
         depth: (H, W) float32 metres, NaN = invalid.
         heatmap: (h, w) uint8 (255 = 1) or float in [0, 1], any size of the frame's aspect.
     """
+    if depth_fill not in DEPTH_FILLS:
+        raise ValueError(f"depth_fill must be one of {DEPTH_FILLS}, got {depth_fill!r}")
     valid = np.isfinite(depth)
     median = float(np.median(depth[valid])) if valid.any() else 0.0
     centred = np.where(valid, (depth - median) / DEPTH_SCALE_M, 0.0).astype(np.float32)
     centred = np.clip(centred, -5.0, 5.0)
+    if depth_fill == "median" or valid.all() or not valid.any():
+        depth_grid = grid.resize(centred, cv2.INTER_AREA)
+    else:
+        depth_grid = _inpainted(grid, centred, valid)
     heat = heatmap.astype(np.float32) / 255.0 if heatmap.dtype == np.uint8 else heatmap.astype(np.float32)
-    return np.stack(
-        [grid.resize(centred, cv2.INTER_AREA), grid.resize(heat, cv2.INTER_LINEAR)]
-    ).astype(np.float32)
+    return np.stack([depth_grid, grid.resize(heat, cv2.INTER_LINEAR)]).astype(np.float32)
+
+
+def _inpainted(grid: WorkGrid, centred: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """:func:`head_inputs`' ``inpaint`` rule on the padded grid (zeros in the padding)."""
+    total = cv2.resize(centred, (grid.grid_width, grid.grid_height), interpolation=cv2.INTER_AREA)
+    share = cv2.resize(valid.astype(np.float32), (grid.grid_width, grid.grid_height), interpolation=cv2.INTER_AREA)
+    missing = share <= 1e-6
+    cells = np.where(missing, 0.0, total / np.maximum(share, 1e-6)).astype(np.float32)
+    if missing.any():
+        bordered = cv2.copyMakeBorder(cells, 1, 1, 1, 1, cv2.BORDER_DEFAULT)
+        holes = cv2.copyMakeBorder(missing.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_DEFAULT)
+        scale = float(np.abs(bordered).max()) or 1.0
+        cells = (cv2.inpaint(bordered / scale, holes, 1, cv2.INPAINT_NS)[1:-1, 1:-1] * scale).astype(np.float32)
+    out = np.zeros((grid.padded_height, grid.padded_width), np.float32)
+    out[: grid.grid_height, : grid.grid_width] = cells
+    return out
 
 
 def centre_depth(depth: np.ndarray, x: float, y: float, radius: int = 3) -> float:

@@ -35,6 +35,7 @@ from sgcli.grasp.bins import Bins
 from sgcli.grasp.checkpoint import HeadsCheckpoint, resume_difference
 from sgcli.grasp.heads import HEADS, get_preset, scheduled_lr
 from sgcli.grasp.targets import (
+    DEPTH_FILLS,
     TargetRules,
     WorkGrid,
     grasp_targets,
@@ -96,8 +97,10 @@ class HeadsData(torch.utils.data.Dataset):
         augment: str,
         seed: int,
         rules: TargetRules = TargetRules(),
+        depth_fill: str = "inpaint",
     ) -> None:
         self.dataset = dataset
+        self.depth_fill = depth_fill
         self.samples = samples
         self.candidates = candidates
         self.bins = bins
@@ -146,7 +149,7 @@ class HeadsData(torch.utils.data.Dataset):
             rng = np.random.default_rng([self.seed, self.epoch, i])
             depth, heat, rects, extra = augment(depth, heat, rects, extra, rng, self.augment)
         grid = WorkGrid.for_frame(*depth.shape, self.long_side)
-        inputs = head_inputs(depth, heat, grid)
+        inputs = head_inputs(depth, heat, grid, self.depth_fill)
         maps = grasp_targets(
             rects, extra[:, 0], extra[:, 1], grid, self.bins,
             is_target=extra[:, 3] > 0, object_ids=extra[:, 2].astype(np.int64), rules=self.rules,
@@ -235,6 +238,7 @@ def train_heads(
     trained_on: dict | None = None,
     lr_schedule: str | None = None,
     force: bool = False,
+    depth_fill: str = "inpaint",
 ) -> HeadsCheckpoint:
     """Train (or resume training) the heads to ``epochs`` epochs each; checkpoint after every epoch.
 
@@ -258,6 +262,8 @@ def train_heads(
     preset = get_preset(preset_name, upsample, lr_schedule)
     if augmentation not in AUGMENTATIONS:
         raise ConfigError(f"unknown --augment {augmentation!r}; choose {', '.join(AUGMENTATIONS)}")
+    if depth_fill not in DEPTH_FILLS:
+        raise ConfigError(f"unknown --depth-fill {depth_fill!r}; choose {' or '.join(DEPTH_FILLS)}")
     unknown = set(heads) - set(HEADS)
     if unknown:
         raise ConfigError(f"unknown head(s) {sorted(unknown)}; choose from {', '.join(HEADS)}")
@@ -274,9 +280,13 @@ def train_heads(
                 f"{preset.name!r} would mix them: pass another --out or the same --preset and options, or --force "
                 "to train afresh"
             )
-        if checkpoint.epochs and (checkpoint.targets != rules.to_json() or checkpoint.augmentation != augmentation):
+        if checkpoint.epochs and (
+            checkpoint.targets != rules.to_json() or checkpoint.augmentation != augmentation
+            or checkpoint.depth_fill != depth_fill
+        ):  # fmt: skip
             raise SgcliError(
-                f"{out}: trained with targets {checkpoint.targets} and {checkpoint.augmentation!r} augmentation; "
+                f"{out}: trained with targets {checkpoint.targets}, {checkpoint.augmentation!r} augmentation and "
+                f"{checkpoint.depth_fill!r} depth fill; "
                 "pass another --out or the same options, or --force to train afresh (`make clean` for the demo)"
             )
         if checkpoint.dataset != dataset_name or checkpoint.heatmap != heatmap:
@@ -306,6 +316,7 @@ def train_heads(
         )
     checkpoint.loss_region = loss_region
     checkpoint.targets, checkpoint.augmentation = rules.to_json(), augmentation
+    checkpoint.depth_fill = depth_fill
     run_entry = {
         "dataset": dataset_name,
         "root": (trained_on or {}).get("root"),
@@ -318,8 +329,8 @@ def train_heads(
     torch_device = resolve_device(device)
     train_samples, held_out = split_held_out(samples, validation_fraction, seed)
     source = candidates if heatmap == "candidate" else None
-    data = HeadsData(dataset, train_samples, source, bins, preset.long_side, augmentation, seed, rules)
-    validation = HeadsData(dataset, held_out, source, bins, preset.long_side, "none", seed, rules)
+    data = HeadsData(dataset, train_samples, source, bins, preset.long_side, augmentation, seed, rules, depth_fill)
+    validation = HeadsData(dataset, held_out, source, bins, preset.long_side, "none", seed, rules, depth_fill)
     held_out_items = [validation[i] for i in range(len(validation))]  # no augmentation: built once
     weights = {
         "quality": None

@@ -65,6 +65,7 @@ class TrainHeadsRequest:
     upsample: str | None = None
     lr_schedule: str | None = None  # None: the preset's (cpu: cosine, paper: constant)
     force: bool = False  # train afresh over an existing checkpoint instead of resuming it
+    depth_fill: str = "inpaint"  # how missing depth enters the heads (sgcli.grasp.targets.DEPTH_FILLS)
 
     def __post_init__(self) -> None:
         check_number("--epochs", self.epochs, minimum=1, integer=True)
@@ -125,6 +126,7 @@ def run_train_heads(
             epoch_report=epoch_report, rules=TargetRules(request.patch, request.grasp_maps, request.selection),
             augmentation=request.augmentation, upsample=request.upsample, lr_schedule=request.lr_schedule,
             trained_on=training_record(request, results, samples, episodes_path), force=request.force,
+            depth_fill=request.depth_fill,
         )  # fmt: skip
     return TrainHeadsSummary(out, len(samples), checkpoint)
 

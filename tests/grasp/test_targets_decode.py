@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -77,3 +78,32 @@ def test_best_grasps_kept_and_drawn_last():
     _, angle, _, _ = grasp_targets(rects, np.array([0.9, 0.2]), rects[:, 3], grid, bins, max_grasps=1)
     assert angle[60, 80] == bins.angle_class(np.array(0.0))
     assert (angle == bins.angle_class(np.array(1.2))).sum() == 0  # the worse one was not drawn
+
+
+def test_missing_depth_is_inpainted_not_a_false_edge():
+    # issue 26: GG-CNN inpaints missing depth (DepthImage.inpaint, Navier-Stokes) before its
+    # network; filling holes with the frame's median draws a step around each of them
+    from sgcli.grasp.targets import DEPTH_SCALE_M, WorkGrid, head_inputs
+
+    h, w = 120, 160
+    ys, xs = np.mgrid[0:h, 0:w]
+    depth = (0.5 + 0.002 * xs + 0.001 * ys).astype(np.float32)  # a tilted table, 0.5-0.94 m
+    truth = depth.copy()
+    holes = np.zeros((h, w), bool)
+    holes[20:40, 110:150] = True  # far from the median depth
+    holes[80:90, 10:30] = True
+    depth[holes] = np.nan
+    grid = WorkGrid.for_frame(h, w, 80)
+    heat = np.zeros((h, w), np.uint8)
+    # the true table centred as the holed frame is (its median taken over the valid pixels)
+    whole = grid.resize(np.clip((truth - np.nanmedian(depth)) / DEPTH_SCALE_M, -5, 5).astype(np.float32), cv2.INTER_AREA)
+    filled = {fill: head_inputs(depth, heat, grid, fill)[0] for fill in ("inpaint", "median")}
+    cells = grid.resize(holes.astype(np.float32), cv2.INTER_AREA) > 0.99
+    error = {fill: float(np.abs(v - whole)[cells].max()) for fill, v in filled.items()}
+    # in the input's units (DEPTH_SCALE_M): the median fill is off by the table's tilt, the
+    # inpainted one by a fraction of it
+    assert error["median"] > 1.0 and error["inpaint"] < 0.25 * error["median"], error
+    valid_cells = grid.resize((~holes).astype(np.float32), cv2.INTER_AREA) > 0.99
+    np.testing.assert_allclose(filled["inpaint"][valid_cells], whole[valid_cells], atol=1e-5)  # valid depth kept
+    with pytest.raises(ValueError):
+        head_inputs(depth, heat, grid, "zero")

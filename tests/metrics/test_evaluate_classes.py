@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sgcli.datasets.graspnet import GraspNetDataset
+from sgcli.errors import SgcliError
 from sgcli.fewshot.handcrafted import HandcraftedEmbedder
 from sgcli.segment.candidate_filter import FilterConfig
 from sgcli.segment.classic import ClassicSegmentator
@@ -37,20 +38,26 @@ def evaluated(dataset, cache, **kwargs):
 def test_evaluate_miou_over_the_split_classes(synth_root, tmp_path):
     dataset = _ListedClasses(synth_root)
     run_propose(ProposeRequest(dataset, ClassicSegmentator(), FilterConfig(), tmp_path, limit=9))
-    run_score(ScoreRequest(dataset, HandcraftedEmbedder(), cache=tmp_path, split="train", fold=None, shots=1, episodes=3, seed=0))
-    seen, summary = evaluated(dataset, tmp_path, miou_classes="seen")
-    assert seen.extra["absent_classes"] == [] and summary["config"]["miou_classes"] == "seen"
+    score = ScoreRequest(dataset, HandcraftedEmbedder(), cache=tmp_path, split="train", fold=None, shots=1, episodes=3, seed=0)
+    run_score(score)
+    first, summary = evaluated(dataset, tmp_path, miou_classes="seen")
+    assert first.extra["absent_classes"] == [] and summary["config"]["miou_classes"] == "seen"
+    assert first.miou == pytest.approx(np.mean(list(first.class_iou.values())))
+    # The split redefined to list the classes the episodes saw and 999, which no frame has: the
+    # episodes scored before are refused (issue 27), scored again they are of the new split, and
+    # PFENet's mIoU divides by every class of the split, 999 scoring 0.
+    dataset.split_classes = (*first.class_iou, 999)
+    with pytest.raises(SgcliError, match="defined otherwise"):
+        evaluated(dataset, tmp_path)
+    run_score(score)
+    seen, _ = evaluated(dataset, tmp_path, miou_classes="seen")
     ious = list(seen.class_iou.values())
-    assert seen.miou == pytest.approx(np.mean(ious))
-    # The split lists the classes the episodes saw and 999, which no episode has: PFENet
-    # divides by every class of the split, 999 scoring 0.
-    dataset.split_classes = (*seen.class_iou, 999)
     run, summary = evaluated(dataset, tmp_path)
-    assert run.miou == pytest.approx(sum(ious) / (len(ious) + 1)) and run.miou < seen.miou
+    assert run.miou == pytest.approx(sum(ious) / len(dataset.split_classes)) and run.miou < seen.miou
     assert run.fb_iou == seen.fb_iou
-    assert run.extra["absent_classes"] == [999] and "999" in run.extra["warnings"][0]
+    assert 999 in run.extra["absent_classes"] and "999" in run.extra["warnings"][0]
     assert summary["config"]["miou_classes"] == "all"
-    assert summary["runs"][0]["extra"]["absent_classes"] == [999]
+    assert 999 in summary["runs"][0]["extra"]["absent_classes"]
     assert len(summary["warnings"]) == 1 and "999" in summary["warnings"][0]
     # seen, asked for, keeps the earlier number
     assert evaluated(dataset, tmp_path, miou_classes="seen")[0].miou == seen.miou
