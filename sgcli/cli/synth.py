@@ -8,8 +8,14 @@ from typing import Annotated
 import typer
 
 from sgcli.cli._console import console, progress_bar
-from sgcli.cli.options import DebugOpt, QuietOpt
-from sgcli.datasets.synth import SynthConfig, generate_synthetic, parse_size
+from sgcli.cli.options import DebugOpt, QuietOpt, choice
+from sgcli.datasets.synth import (
+    FAMILIES,
+    GRASP_LABELS,
+    SynthConfig,
+    generate_synthetic,
+    parse_size,
+)
 
 
 def synth(
@@ -19,14 +25,29 @@ def synth(
     classes: Annotated[int, typer.Option(help="Number of object classes (at least 6).")] = 8,
     size: Annotated[str, typer.Option(help="Image size WxH in pixels.")] = "320x240",
     seed: Annotated[int, typer.Option(help="Seed: the same seed writes the same dataset.")] = 0,
+    families: Annotated[
+        choice(FAMILIES),
+        typer.Option(
+            help="Shape families: basic (box, cylinder, dome, bar; novel prism, ring, L-block), "
+            "parts (objects with parts: mug, bottle, tool, bowl; novel T-block, pan, cup) or mixed (both)."
+        ),
+    ] = "basic",
+    grasp_labels: Annotated[
+        choice(GRASP_LABELS),
+        typer.Option(
+            help="Grasp labels: family (each shape family's rule) or analytic (friction-cone "
+            "analysis with a Franka-sized gripper, scored 1.1 - mu as GraspNet)."
+        ),
+    ] = "family",
     quiet: QuietOpt = False,
     debug: DebugOpt = False,
 ) -> None:
     """Write procedural RGB-D tabletop scenes in the GraspNet-1B layout, with a split file."""
     width, height = parse_size(size)
     config = SynthConfig(
-        scenes=scenes, frames=frames, classes=classes, width=width, height=height, seed=seed
-    )
+        scenes=scenes, frames=frames, classes=classes, width=width, height=height, seed=seed,
+        families=families, grasp_labels=grasp_labels,
+    )  # fmt: skip
     with progress_bar("synth") as progress:
         summary = generate_synthetic(root, config, progress)
     console.print(

@@ -16,8 +16,9 @@ What a frame shows, and why:
   its far edge (and sometimes a side edge) a floor 0.6-0.8 m lower shows,
   farther away and differently coloured.
 - **Objects.** Classes are shape families (box, cylinder, dome, bar; and, for
-  novel classes only, triangular prism, ring, L-block) with real sizes of about
-  3-14 cm, a base colour, a texture pattern (plain, stripes, checker, dots,
+  novel classes only, triangular prism, ring, L-block; with ``families="parts"``
+  or ``"mixed"`` also objects with parts: mug, bottle, tool, bowl, and novel
+  T-block, pan, cup) with real sizes of about 3-14 cm, a base colour, a texture pattern (plain, stripes, checker, dots,
   gradient, rings, speckle) and a gloss. Each scene instance is scaled by up to
   +-20 % and tinted. The scene is a height field over the table that is *ray
   cast* from the camera (not just pasted footprints): tall objects lean away
@@ -40,6 +41,9 @@ What a frame shows, and why:
   the object's silhouette as the camera sees it plus ``jaw_clearance_m`` on
   each side, and kept only where their centre pixel is on the object's visible
   label, the opening fits ``max_opening`` and no jaw lands on another object.
+  With ``grasp_labels="analytic"`` they are found by analysis instead: friction
+  cones at the contacts of top-down grasps, scored 1.1 - mu as GraspNet scores
+  them, with a Franka-sized gripper that must not collide (``analytic``).
 - **Splits.** Train classes appear in the first half of the scenes; the test
   scenes mix train ("seen"), "similar" (a train class's shape in another colour
   and texture) and "novel" (a shape family no train class has) classes, each in
@@ -58,21 +62,28 @@ The package's modules, in the order a dataset is made:
 - :mod:`~sgcli.datasets.synth.scenes`: ``compose_scenes`` (which classes each scene shows).
 - :mod:`~sgcli.datasets.synth.geometry`: a scene's camera, table and background.
 - :mod:`~sgcli.datasets.synth.objects`: instances, ray casting one object, placing them.
-- :mod:`~sgcli.datasets.synth.grasps`: the ``rect`` grasp rows of a placed object.
+- :mod:`~sgcli.datasets.synth.grasps`: the ``rect`` grasp rows of a placed object (family rule).
+- :mod:`~sgcli.datasets.synth.analytic`: grasp labels by analysis, the gripper model.
 - :mod:`~sgcli.datasets.synth.frame`: one frame (shading, sensor depth, labels, grasps).
 - :mod:`~sgcli.datasets.synth.writer`: ``generate_synthetic``, the GraspNet-1B layout on disk.
 """
 
 from __future__ import annotations
 
+from sgcli.datasets.synth.analytic import FRANKA, AnalyticGrasps, Gripper, analyse
 from sgcli.datasets.synth.classes import (
+    FAMILY_SETS,
     NOVEL_FAMILIES,
+    PART_NOVEL_FAMILIES,
+    PART_TRAIN_FAMILIES,
     PATTERNS,
     TRAIN_FAMILIES,
     ClassDef,
     make_classes,
 )
 from sgcli.datasets.synth.config import (
+    FAMILIES,
+    GRASP_LABELS,
     MAX_CLASSES,
     MIN_SIDE,
     KINECT_1280x720,
@@ -87,18 +98,27 @@ from sgcli.datasets.synth.writer import CAMERA, MARKER, SynthSummary, generate_s
 
 __all__ = [
     "CAMERA",
+    "FAMILIES",
+    "FAMILY_SETS",
+    "FRANKA",
+    "GRASP_LABELS",
     "KINECT_1280x720",
     "MARKER",
     "MAX_CLASSES",
     "MIN_SIDE",
     "NOVEL_FAMILIES",
+    "PART_NOVEL_FAMILIES",
+    "PART_TRAIN_FAMILIES",
     "PATTERNS",
     "TABLE_KINDS",
     "TRAIN_FAMILIES",
+    "AnalyticGrasps",
     "ClassDef",
+    "Gripper",
     "Shape",
     "SynthConfig",
     "SynthSummary",
+    "analyse",
     "compose_scenes",
     "generate_synthetic",
     "intrinsics",

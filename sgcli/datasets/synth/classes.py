@@ -1,8 +1,9 @@
 """Object classes: :class:`ClassDef` (a shape and a look), :func:`make_classes` and albedo.
 
-The shape families of train and novel classes, the texture patterns, how a class's
-look is drawn, and :func:`albedo`, the surface colour of a class's texture at local
-points (with :func:`hash2`, the lattice noise the table textures use too).
+The shape families of train and novel classes (``FAMILY_SETS``, chosen by
+``SynthConfig.families``), the texture patterns, how a class's look is drawn, and
+:func:`albedo`, the surface colour of a class's texture at local points (with
+:func:`hash2`, the lattice noise the table textures use too).
 """
 
 from __future__ import annotations
@@ -18,6 +19,27 @@ from sgcli.datasets.synth.shapes import Shape, random_shape
 
 TRAIN_FAMILIES = ("box", "cylinder", "dome", "bar")
 NOVEL_FAMILIES = ("prism", "ring", "lblock")
+#: Objects with parts: train classes take these, novel classes the others.
+PART_TRAIN_FAMILIES = ("mug", "bottle", "tool", "bowl")
+PART_NOVEL_FAMILIES = ("tblock", "pan", "cup")
+
+
+def _interleave(a: tuple[str, ...], b: tuple[str, ...]) -> tuple[str, ...]:
+    out = [f for pair in zip(a, b) for f in pair]
+    n = min(len(a), len(b))
+    return tuple(out) + a[n:] + b[n:]
+
+
+#: ``SynthConfig.families`` -> (train families, novel families), cycled through by class.
+#: "basic" is today's; "parts" only objects with parts; "mixed" alternates both.
+FAMILY_SETS = {
+    "basic": (TRAIN_FAMILIES, NOVEL_FAMILIES),
+    "parts": (PART_TRAIN_FAMILIES, PART_NOVEL_FAMILIES),
+    "mixed": (
+        _interleave(TRAIN_FAMILIES, PART_TRAIN_FAMILIES),
+        _interleave(NOVEL_FAMILIES, PART_NOVEL_FAMILIES),
+    ),
+}
 PATTERNS = ("plain", "stripes", "checker", "dots", "gradient", "rings", "speckle")
 
 
@@ -92,9 +114,10 @@ def make_classes(config: SynthConfig) -> list[ClassDef]:
     n_train = config.classes - 2 * n_group
     golden = 0.6180339887
     hue0 = float(rng.uniform())
+    train_families, novel_families = FAMILY_SETS[config.families]
     out: list[ClassDef] = []
     for k in range(n_train):
-        shape = random_shape(TRAIN_FAMILIES[k % len(TRAIN_FAMILIES)], rng, config)
+        shape = random_shape(train_families[k % len(train_families)], rng, config)
         hue = hue0 + k * golden + rng.uniform(-0.03, 0.03)
         look = _random_look(rng, shape, hue, str(rng.choice(PATTERNS)))
         out.append(ClassDef(k, "train", shape, **look))
@@ -107,7 +130,7 @@ def make_classes(config: SynthConfig) -> list[ClassDef]:
         out.append(ClassDef(n_train + j, "similar", src.shape, source=src.class_id, **look))
     for j in range(n_group):
         k = n_train + n_group + j
-        shape = random_shape(NOVEL_FAMILIES[j % len(NOVEL_FAMILIES)], rng, config)
+        shape = random_shape(novel_families[j % len(novel_families)], rng, config)
         hue = hue0 + k * golden + rng.uniform(-0.03, 0.03)
         look = _random_look(rng, shape, hue, str(rng.choice(PATTERNS)))
         out.append(ClassDef(k, "novel", shape, **look))

@@ -21,6 +21,14 @@ MAX_CLASSES = 254  # label png is uint8: object id + 1 <= 255
 # seed streams of default_rng([seed, stream, ...])
 CLASSES, LAYOUT, SCENE, FRAME = 1, 2, 3, 4
 
+#: ``SynthConfig.families``: the shape families classes are drawn from (classes.FAMILY_SETS).
+FAMILIES = ("basic", "parts", "mixed")
+#: ``SynthConfig.grasp_labels``: how the rect rows are made.
+GRASP_LABELS = ("family", "analytic")
+#: Options added after the first layout: written to SYNTH.json only when not at their
+#: default, so a default dataset stays byte-identical to one written before them.
+LATER_OPTIONS = {"families": "basic", "grasp_labels": "family"}
+
 
 @dataclass(frozen=True)
 class SynthConfig:
@@ -31,7 +39,9 @@ class SynthConfig:
     the object's outline *as the camera sees it* (a tall object's side wall
     and top reach past its footprint in the image), plus ``jaw_clearance_m``
     on each side, so no jaw end lies on the object's own pixels. Grasps wider
-    than ``max_opening`` are dropped.
+    than ``max_opening`` are dropped. These grasp settings (and ``jaw_ratio``)
+    are the ``family`` labels'; ``analytic`` labels follow their own gripper
+    model (:mod:`~sgcli.datasets.synth.analytic`).
     """
 
     scenes: int = 4
@@ -57,6 +67,12 @@ class SynthConfig:
     jaw_clearance_m: float = 0.005  # gap between each jaw and the object's seen outline
     max_opening: float = 0.10  # widest gripper opening; wider grasps are dropped
     jaw_ratio: float = 0.5  # jaw size h as a fraction of the opening width w
+    # shape families: "basic" (box, cylinder, dome, bar; novel prism, ring, L-block), "parts"
+    # (mug, bottle, tool, bowl; novel T-block, pan, cup) or "mixed" (both, alternating)
+    families: str = "basic"
+    # rect rows: "family" (each family's rule, Shape.grasp_candidates) or "analytic"
+    # (friction-cone analysis with a Franka-sized gripper, see synth/analytic.py)
+    grasp_labels: str = "family"
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -116,6 +132,14 @@ def validate(config: SynthConfig) -> None:
         raise ConfigError("depth_noise_mm, rgb_noise and depth_holes must be >= 0")
     if config.grasp_margin < 0 or config.max_opening <= 0 or config.jaw_ratio <= 0:
         raise ConfigError("grasp_margin must be >= 0, max_opening and jaw_ratio > 0")
+    if config.families not in FAMILIES:
+        raise ConfigError(
+            f"--families must be one of {', '.join(FAMILIES)}; got {config.families!r}"
+        )
+    if config.grasp_labels not in GRASP_LABELS:
+        raise ConfigError(
+            f"--grasp-labels must be one of {', '.join(GRASP_LABELS)}; got {config.grasp_labels!r}"
+        )
     if not 0.0 <= config.jaw_clearance_m <= config.max_opening / 4:
         raise ConfigError(
             "jaw_clearance_m must be in [0, max_opening / 4] (a gap on each side of the "

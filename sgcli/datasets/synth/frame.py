@@ -1,5 +1,9 @@
 """One frame: placing, shading, sensor depth and grasp rows (:func:`frame`).
 
+The rows are the family rule's (:mod:`~sgcli.datasets.synth.grasps`) or, for
+``grasp_labels="analytic"``, the analysed grasps checked against the frame's other
+objects (:mod:`~sgcli.datasets.synth.analytic`).
+
 Shading is Lambert plus specular light from the normals of the rendered depth, with
 cast and contact shadows, exposure, vignetting, blur and noise; the sensor depth is
 noisy uint16 millimetres with a Kinect's invalid (0) pixels.
@@ -12,6 +16,7 @@ import math
 import cv2
 import numpy as np
 
+from sgcli.datasets.synth import analytic
 from sgcli.datasets.synth.classes import albedo as _albedo  # _shade's image is called albedo
 from sgcli.datasets.synth.config import SynthConfig
 from sgcli.datasets.synth.geometry import Geometry
@@ -169,13 +174,19 @@ def frame(
     rgb, spec, ir = _shade(geo, instances, placed, owner, label, depth, config, rng)
     depth_mm = _sensor_depth(geo, depth, label, rgb, spec, ir, config, rng)
     poses, rows = [], []
+    heights = (
+        analytic.scene_height_map(instances, placed) if config.grasp_labels == "analytic" else None
+    )
     for p in placed:
         inst = instances[p.index]
         c, s = math.cos(p.phi), math.sin(p.phi)
         rot = geo.R @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         t = geo.P0 + geo.R @ np.array([p.u0, p.v0, inst.shape.h_max / 2])
         poses.append(np.concatenate([rot, t[:, None]], axis=1))
-        rows.append(grasp_rows(geo, inst, p, label, config))
+        if heights is None:
+            rows.append(grasp_rows(geo, inst, p, label, config))
+        else:
+            rows.append(analytic.frame_rows(geo, inst, p, label, heights))
     return {
         "rgb": rgb,
         "depth": depth_mm,

@@ -1,6 +1,7 @@
 """The objects of a scene: instances, ray casting one object, and placing them on the table.
 
-:func:`make_instance` scales and tints a class and computes its grasp candidates,
+:func:`make_instance` scales and tints a class and computes its grasp candidates
+(and, for ``grasp_labels="analytic"``, its analysed grasps),
 ``_render`` ray casts one object alone at a table pose, and :func:`place` scatters a
 frame's instances without intersecting footprints, each mostly visible.
 """
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sgcli.datasets.synth.analytic import AnalyticGrasps, analyse
 from sgcli.datasets.synth.classes import ClassDef
 from sgcli.datasets.synth.config import SynthConfig
 from sgcli.datasets.synth.geometry import Geometry
@@ -32,9 +34,15 @@ class Instance:
     g_width: np.ndarray  # (K,) opening width (m)
     g_height: np.ndarray  # (K,) height above the table of the grasp centre (m)
     g_score: np.ndarray  # (K,) in [0.1, 1.1)
+    analytic: AnalyticGrasps | None = None  # grasp_labels="analytic": the object's own grasps
 
 
 def make_instance(cls: ClassDef, config: SynthConfig, rng: np.random.Generator) -> Instance:
+    """A scene's instance of ``cls``: scaled, tinted, with its grasp candidates.
+
+    The family candidates (and their random quality draw) are made whatever
+    ``grasp_labels`` says, so both label kinds see the same scenes.
+    """
     scale = 1.0 + rng.uniform(-config.size_jitter, config.size_jitter)
     shape = cls.shape.scaled(scale)
     c1, c2 = cls.colours(
@@ -47,8 +55,9 @@ def make_instance(cls: ClassDef, config: SynthConfig, rng: np.random.Generator) 
     score = np.clip(0.1 + 0.999 * quality, 0.1, 1.0999)
     keep = (width > config.grasp_margin) & (width <= config.max_opening)
     return Instance(
-        cls, shape, c1, c2, centres[keep], angles[keep], width[keep], 0.8 * h_c[keep], score[keep]
-    )
+        cls, shape, c1, c2, centres[keep], angles[keep], width[keep], 0.8 * h_c[keep], score[keep],
+        analytic=analyse(shape) if config.grasp_labels == "analytic" else None,
+    )  # fmt: skip
 
 
 @dataclass

@@ -17,8 +17,9 @@ import scipy.io
 
 from sgcli.datasets.imageio import write_png
 from sgcli.datasets.splits import SplitDef, write_split_file
+from sgcli.datasets.synth.analytic import FRANKA
 from sgcli.datasets.synth.classes import ClassDef, make_classes
-from sgcli.datasets.synth.config import FRAME, SCENE, SynthConfig, validate
+from sgcli.datasets.synth.config import FRAME, LATER_OPTIONS, SCENE, SynthConfig, validate
 from sgcli.datasets.synth.frame import frame as _frame  # _write's frame is the frame's arrays
 from sgcli.datasets.synth.geometry import make_geometry
 from sgcli.datasets.synth.objects import make_instance
@@ -94,6 +95,15 @@ def _savemat_fixed_header(path: Path, variables: dict) -> None:
     scipy.io.savemat(str(path), variables)
     with open(path, "r+b") as f:
         f.write(_MAT_HEADER)
+
+
+def _config_json(config: SynthConfig) -> dict:
+    """The config as SYNTH.json holds it: later options only when not at their default.
+
+    A default dataset's marker so stays byte-identical to one written before those
+    options existed.
+    """
+    return {k: v for k, v in asdict(config).items() if LATER_OPTIONS.get(k, object()) != v}
 
 
 def _splits(config: SynthConfig, classes: list[ClassDef]) -> dict[str, SplitDef]:
@@ -225,11 +235,13 @@ def _write(
     marker = {
         "generator": "sgcli.datasets.synth",
         "version": 1,
-        "config": asdict(config),
+        "config": _config_json(config),
         "summary": {k: v for k, v in asdict(summary).items() if k != "root"},
         "scene_objects": scenes,
         "classes": [c.to_json() for c in classes],
     }
+    if config.grasp_labels == "analytic":  # the gripper model the labels were made with
+        marker["gripper"] = asdict(FRANKA)
     # bytes_written counts SYNTH.json too: iterate to the fixed point of its own size.
     for _ in range(8):
         size = len((json.dumps(marker, indent=2) + "\n").encode())
