@@ -15,6 +15,7 @@ from sgcli.cli import app
 from sgcli.datasets.registry import open_dataset
 from sgcli.report import drawing as viz
 from sgcli.report import episode_details, render_episode, write_report
+from sgcli.report.page import MIN_BARS
 from sgcli.store.candidates import open_candidates
 from sgcli.store.episodes import read_episodes
 from sgcli.store.layout import CacheLayout
@@ -118,12 +119,14 @@ def test_grasp_overlay_and_bar_chart():
     mask[20:50, 30:70] = True
     other = np.zeros_like(mask)
     other[5:15, 90:110] = True
-    out = viz.grasp_overlay(rgb, mask, (50, 35, 0.0, 30, 15), [mask, other])
+    out = viz.grasp_overlay(rgb, mask, (50, 35, 0.0, 30, 15), [mask, other], scale=1)
     assert out.shape == rgb.shape and out.dtype == np.uint8
-    assert (out[30:40, 35:40] != 100).any(axis=-1).all()  # the chosen mask is tinted
+    assert (out[20, 40:60] == 255).all() and (out[35, 50] == viz.GREEN).all()  # outlined; the grasp
+    outlined = viz.grasp_overlay(rgb, mask, scale=1)
+    assert (outlined[23:47, 33:67] == 100).all()  # the chosen mask's inside: not tinted
     assert (out[5, 90:110] != 100).any()  # the other candidate's outline
     assert (out[75, 5] == 100).all()  # far from everything: untouched
-    assert viz.grasp_overlay(rgb).shape == rgb.shape
+    assert viz.grasp_overlay(rgb, scale=1).shape == rgb.shape
     chart = viz.bar_chart(["a", "b", "c"], [0.2, float("nan"), 1.0], "title", width=300, height=200)
     assert chart.shape == (200, 300, 3) and (chart != 255).any()
     grouped = viz.bar_chart(
@@ -149,7 +152,8 @@ def test_show_writes_the_episode(pipeline):
     assert image.shape[0] > viz.PAD + viz.TITLE_H + viz.LABEL_H + SIZE[1] * SCALE + viz.TILE
     assert image.std() > 20  # not blank
 
-    # The chosen candidate is tinted magenta in the query panel; the rest of the frame is not.
+    # The chosen candidate is outlined white on a black rim in the query panel, its inside left as
+    # the frame has it (no tint); the rest of the frame is untouched.
     dataset, paths = pipeline["dataset"], pipeline["paths"]
     scored = read_episodes(paths.folder / "episodes-10i-f0-1shot-s0.h5")
     episode, row = scored.episodes[3], int(scored.chosen_row[3])
@@ -171,12 +175,13 @@ def test_show_writes_the_episode(pipeline):
     far[-40:] = False  # a predicted grasp may lie anywhere; keep clear of the bottom band too
     assert inside.sum() > 50 and far.sum() > 1000
     diff = np.abs(panel - original).sum(axis=-1)
-    assert np.median(diff[inside]) > 60
+    assert np.mean(diff[inside] == 0) > 0.5  # a label or the grasp may lie on it, no fill
     assert np.median(diff[far]) == 0
-    tinted = panel[inside].mean(axis=0) - original[inside].mean(
-        axis=0
-    )  # towards magenta: more red and blue
-    assert tinted[0] > 0 and tinted[2] > 0 and tinted[1] < 0
+    big = np.repeat(np.repeat(chosen, s, axis=0), s, axis=1).astype(np.uint8)
+    ring = cv2.dilate(big, np.ones((7, 7), np.uint8)) > cv2.erode(big, np.ones((7, 7), np.uint8))
+    white = (panel[ring] == 255).all(axis=-1).mean()
+    black = (panel[ring] == 0).all(axis=-1).mean()
+    assert white > 0.2 and black > 0.15, (white, black)
 
 
 def test_show_bad_input(pipeline, tmp_path):
@@ -250,12 +255,20 @@ def test_report(pipeline):
     sources = re.findall(r"<img src='([^']+)'", text)
     assert all(not s.startswith(("/", "http")) for s in sources)
     names = [s.rsplit("/", 1)[-1] for s in sources]
-    assert "10i-f0-1shot-s0+heads-cpu-class-iou.png" in names and "10i-f0-1shot-s0+heads-cpu-class-grasp.png" in names
+    tag = "10i-f0-1shot-s0+heads-cpu"
+    assert f"{tag}-iou-histogram.png" in names  # 10 bins: a chart
+    # fold 0 of 10i holds fewer classes than a chart needs bars: its per-class figures are tables
+    assert f"{tag}-class-iou.png" not in names and f"{tag}-class-grasp.png" not in names
+    for title in ("class IoU", "A_sem and A_semGR per class"):
+        n = re.search(rf"{title} \(%\) \((\d+) class(es)?: a table, not a chart\)</caption>", text)
+        assert n and 0 < int(n.group(1)) < MIN_BARS, title
     episodes = [s for s in sources if "-ep" in s]
     assert 3 <= len(episodes) <= 5
     for source in sources:
         image = read_rgb(out / source)
-        if "-ep" in source:
+        if source.endswith("-thumb.webp"):  # a sampled episode: half the full picture's scale
+            assert image.shape[1] == expected_width(scale=SCALE / 2) and image.std() > 20
+        elif "-ep" in source:
             assert image.shape[1] == expected_width() and image.std() > 20
         else:
             assert image.shape[0] == 300 and image.shape[1] >= 360  # bar charts
@@ -268,5 +281,199 @@ def test_report(pipeline):
         for i, r in enumerate(rows)
         if r["mask_iou"] < 0.5 or not r["a_sem"] or not r["a_sem_gr"]
     )
-    for *_, i in failed[:2]:
-        assert f"10i-f0-1shot-s0+heads-cpu-ep{i:04d}.png" in names
+    worst = [i for *_, i in failed[:2]]
+    for i in worst:
+        assert f"{tag}-ep{i:04d}.webp" in names  # the worst at full size
+    for i in set(range(len(rows))) - set(worst):
+        assert f"{tag}-ep{i:04d}.webp" not in names
+
+
+# ---- the pictures a person reads (issue 28) ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def demo_frames(tmp_path_factory):
+    """Two frames of the demo's size (320x240) from the synthetic generator."""
+    from sgcli.datasets.synth import SynthConfig, generate_synthetic
+
+    root = tmp_path_factory.mktemp("demo-size") / "graspnet"
+    generate_synthetic(root, SynthConfig(scenes=2, frames=1, classes=8, width=320, height=240, seed=0))
+    dataset = open_dataset("graspnet", root)
+    return [dataset.load(f"scene_000{i}/kinect/0000") for i in range(2)]
+
+
+def _ring(mask: np.ndarray, width: int) -> np.ndarray:
+    """The pixels within ``width`` of the mask's border, inside and out."""
+    m = mask.astype(np.uint8)
+    kernel = np.ones((2 * width + 1, 2 * width + 1), np.uint8)
+    return cv2.dilate(m, kernel) > cv2.erode(m, kernel)
+
+
+def test_the_chosen_candidate_shows_on_an_object_of_its_old_tint():
+    """A magenta object (the colour the chosen candidate was tinted) chosen: its outline is white
+    on black, colours no object hides, and its inside keeps the object's colour; the overlay of
+    a 320x240 frame is drawn at 2x (640x480), its lines finer than the frame's pixels."""
+    rgb = np.full((240, 320, 3), (90, 120, 60), np.uint8)
+    mask = np.zeros((240, 320), bool)
+    mask[80:160, 100:220] = True
+    rgb[mask] = (255, 0, 255)
+    out = viz.grasp_overlay(rgb, mask)
+    assert out.shape == (480, 640, 3)
+    big = np.repeat(np.repeat(mask, 2, axis=0), 2, axis=1)
+    ring = out[_ring(big, 3)]
+    assert (ring == 255).all(axis=-1).mean() > 0.2 and (ring == 0).all(axis=-1).mean() > 0.15
+    inside = cv2.erode(big.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert (out[inside] == (255, 0, 255)).all()  # no tint
+    assert (out[~cv2.dilate(big.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)] == (90, 120, 60)).all()
+    # in the episode figure too: white and black around the chosen, its inside as the frame has it
+    fig = viz.episode_figure(rgb, [mask], 0, None, [], scale=2, candidate_labels=[""])
+    x0, y0 = (round(v + 0.5) for v in viz.query_to_figure(-0.5, -0.5, 2))
+    panel = fig[y0 : y0 + 480, x0 : x0 + 640]
+    ring = panel[_ring(big, 3)]
+    assert (ring == 255).all(axis=-1).mean() > 0.2 and (ring == 0).all(axis=-1).mean() > 0.15
+    assert (panel[inside] == (255, 0, 255)).all()
+
+
+def test_the_overlay_is_drawn_at_the_frame_resolution_or_finer():
+    big = np.zeros((720, 1280, 3), np.uint8)
+    assert viz.grasp_overlay(big).shape == big.shape  # never reduced
+    assert viz.overlay_scale(120, 160) == 4 and viz.overlay_scale(240, 320) == 2 and viz.overlay_scale(720, 1280) == 1
+    # the grasp lands where its frame pixels are: frame pixel (50, 35) covers [100, 102) x [70, 72)
+    out = viz.grasp_overlay(np.zeros((240, 320, 3), np.uint8), None, (50, 35, 0.0, 30, 15))
+    assert (out[70:72, 100:102] == viz.GREEN).all()
+    with pytest.raises(ValueError, match="shape"):
+        viz.grasp_overlay(np.zeros((240, 320, 3), np.uint8), np.zeros((120, 160), bool))
+
+
+def test_only_the_best_ground_truth_grasps_are_drawn_thin():
+    """30 ground-truth grasps on the target: the figure draws the MAX_GT_GRASPS best-scored
+    (near copies of one grasp count once), exactly as if only those were given."""
+    rng = np.random.default_rng(0)
+    rgb = np.full((120, 160, 3), 80, np.uint8)
+    rects = np.column_stack([rng.uniform(40, 120, 30), rng.uniform(30, 90, 30), rng.uniform(-1.5, 1.5, 30),
+                             np.full(30, 24.0), np.full(30, 10.0)])  # fmt: skip
+    rects[1] = rects[0] + (0.5, 0.5, 0.1, 0, 0)  # a near copy of the best
+    scores = np.linspace(1.0, 0.1, 30)
+    chosen = viz.best_grasps(rects, scores, 5)
+    assert len(chosen) == 5 and chosen[0] == 0 and 1 not in chosen and list(chosen[1:]) == [2, 3, 4, 5]
+    assert set(viz.best_grasps(rects[:3], None, 5)) == {0, 1, 2}  # fewer than n: all, near copies too
+    every = viz.episode_figure(rgb, [], -1, None, [], gt_grasps=rects, gt_scores=scores, scale=4)
+    best = viz.episode_figure(rgb, [], -1, None, [], gt_grasps=rects[chosen], scale=4)
+    x0 = 2 * viz.PAD + 640
+    y0 = viz.PAD + viz.TITLE_H + viz.LABEL_H
+    assert np.array_equal(every[y0 : y0 + 480, x0:], best[y0 : y0 + 480, x0:])
+    yellow = (np.abs(every[y0 : y0 + 480, x0:].astype(int) - viz.YELLOW).sum(axis=-1) < 60).sum()
+    assert 0 < yellow < 5 * 2 * (24 + 10) * 4 * 3  # five rectangles of thin lines, not thirty
+
+
+def test_candidate_labels_never_overlap():
+    """Sixteen candidates on one object (a segmentator's near-identical masks): every label placed,
+    no two labels' boxes overlap and all lie inside the panel (the former placement, 12 tries
+    up then down, overlapped 24 pairs here)."""
+    masks = []
+    for i in range(16):
+        m = np.zeros((120, 160), bool)
+        m[50 + i % 3 : 70, 70 - i % 4 : 90] = True
+        masks.append(m)
+    labels = [f"#{i} 0.{90 - i}" for i in range(16)]
+    placed = viz.label_positions(masks, labels, 5, 4.0, (640, 480))
+    assert sorted(placed) == list(range(16))
+    boxes = [viz._label_box(labels[i], *placed[i]) for i in range(16)]
+    for a in range(16):
+        assert boxes[a][0] >= 0 and boxes[a][1] >= 0 and boxes[a][2] <= 640 and boxes[a][3] <= 480
+        for b in range(a):
+            p, q = boxes[a], boxes[b]
+            assert min(p[2], q[2]) <= max(p[0], q[0]) or min(p[3], q[3]) <= max(p[1], q[1]), (a, b, p, q)
+    # the chosen's label goes first, just above its mask
+    top = np.flatnonzero(masks[5].any(axis=1))[0] * 4
+    assert top - 20 < boxes[5][3] <= top
+
+
+def test_support_captions_are_whole():
+    """A support's key is written whole under its tile, broken after '/' (not cut to '..0001#3')."""
+    key = "scene_0004/kinect/0001#3"
+    lines = viz.break_text(key, viz.TILE)
+    assert "".join(lines) == key and len(lines) > 1
+    assert all(viz.text_width(line, viz.CAPTION_SCALE) <= viz.TILE for line in lines)
+    assert lines[0] == "scene_0004/kinect/"
+    assert viz.break_text("short", viz.TILE) == ["short"]
+    rgb = np.full((120, 160, 3), 80, np.uint8)
+    mask = np.zeros((120, 160), bool)
+    mask[40:80, 50:90] = True
+    one_line = viz.episode_figure(rgb, [mask], 0, None, [(rgb, mask)] * 5, support_labels=["s"] * 5)
+    keys = viz.episode_figure(rgb, [mask], 0, None, [(rgb, mask)] * 5, support_labels=[key] * 5)
+    assert keys.shape[0] == one_line.shape[0] + (len(lines) - 1) * viz.CAPTION_STEP
+
+
+def test_the_report_keeps_to_its_byte_budget(pipeline, demo_frames):
+    """Every episode picture of a report is WebP, the worst at full size and the rest as
+    thumbnails; together they take at most EPISODE_BYTES a picture (what keeps the demo's report,
+    4 runs x 16 pictures, under 5 MB), measured on the test run's 160x120 frames and on a picture
+    of the demo's 320x240 frames drawn both ways."""
+    from sgcli.report import page as report_page
+
+    out = pipeline["tmp"] / "report-budget"
+    write_report(pipeline["dataset"], pipeline["results"] / "results-10i-s0+heads-cpu.json", pipeline["paths"],
+                 out, samples=8, failures=8, seed=0)  # fmt: skip
+    pictures = sorted((out / "images").glob("*-ep*"))
+    charts = sorted((out / "images").glob("*.png"))
+    assert pictures and all(p.suffix == ".webp" for p in pictures)
+    assert {p.name.endswith("-thumb.webp") for p in pictures} == {True, False}
+    assert sum(p.stat().st_size for p in pictures) <= len(pictures) * report_page.EPISODE_BYTES
+    assert sum(p.stat().st_size for p in charts) <= report_page.CHART_BYTES  # one run
+    # at the demo's frame size: a full picture and a thumbnail within two pictures' budget
+    query, support = demo_frames
+    masks = [query.instance_mask(i) for i in sorted(query.instance_classes)]
+    target = sorted(query.instance_classes)[0]
+    heat = cv2.GaussianBlur(masks[0].astype(np.float32), (0, 0), 6)
+    rects = query.grasps.rects[query.grasps.instance_ids == target]
+    args = (query.rgb, masks, 0, heat / heat.max(), [(support.rgb, support.instance_mask(sorted(support.instance_classes)[0]))])
+    lines = ["similarity 0.9 | mask IoU 0.9 | A_sem hit | A_semGR hit"] * 7
+    sizes = []
+    for scale in (None, report_page.thumbnail_scale(240, 320)):
+        figure = viz.episode_figure(*args, rects[0], rects, masks[0], "title", lines, scale=scale)
+        sizes.append(report_page.write_picture(out / f"demo-size-{scale}.webp", figure))
+    assert sizes[1] < sizes[0] <= 2 * report_page.EPISODE_BYTES - sizes[1], sizes
+
+
+def test_the_report_says_what_applies(pipeline):
+    """The report links docs/visualize.md, leaves out configuration fields that do not apply
+    (``grasp_assignment: None`` of GraspNet), and says why A_sem rule equals A_sem when it does."""
+    from sgcli.report import page as report_page
+
+    out = pipeline["tmp"] / "report-says"
+    text = write_report(pipeline["dataset"], pipeline["results"] / "results-10i-s0+heads-cpu.json",
+                        pipeline["paths"], out, samples=1, failures=1).read_text()  # fmt: skip
+    link = re.search(r"<a href='(file://[^']+)'>docs/visualize.md</a>", text)
+    assert link and link.group(1).endswith("/docs/visualize.md")
+    assert "grasp_assignment" not in text and "None" not in re.sub(r"<details>.*?</details>", "", text, flags=re.S)
+    config = report_page.config_section({"dataset": "graspnet", "grasp_assignment": None, "folds": [None], "heads": None})
+    assert "grasp_assignment" not in "".join(config) and "folds" not in "".join(config)
+    assert "heads" in "".join(config) and "none" in "".join(config)
+
+    def plan(pairs):
+        rows = [{"a_sem": a, "a_sem_rule": b} for a, b in pairs]
+        run = {"split": "similar", "fold": None, "shots": 1, "episodes": len(rows), "miou": 0.5,
+               "a_sem": np.mean([a for a, _ in pairs]), "a_sem_rule": np.mean([b for _, b in pairs])}  # fmt: skip
+        return report_page.RunPlan(run, "t", None, rows, [], [])
+
+    same = "".join(report_page.metrics_section([plan([(True, True), (False, False)])]))
+    assert "A_sem and A_sem rule agree in all 2 episodes" in same and "ground-truth rectangles" in same
+    differ = "".join(report_page.metrics_section([plan([(True, False), (False, False)])]))
+    assert "agree in all" not in differ
+
+
+def test_a_chart_of_fewer_than_three_bars_is_a_table():
+    from sgcli.report import page as report_page
+
+    rows = [{"class_id": c, "mask_iou": 0.5, "a_sem": True, "a_sem_gr": False} for c in (1, 2)]
+    run = {"split": "similar", "fold": None, "shots": 1, "class_iou": {"1": 0.25, "2": 0.75}}
+    charts = {c.name: c for c in report_page._run_charts(run, rows, "t", {1: "mug"})}
+    assert charts["t-class-iou.png"].as_table and charts["t-class-grasp.png"].as_table
+    assert not charts["t-iou-histogram.png"].as_table  # 10 bins
+    table = charts["t-class-iou.png"].html()
+    assert "<td class='l'>1 mug</td><td>25.0</td>" in table and "75.0" in table
+    grasp = charts["t-class-grasp.png"].html()
+    assert "<th>A_sem</th><th>A_semGR</th>" in grasp and "<td>100.0</td><td>0.0</td>" in grasp
+    run["class_iou"]["3"] = 0.5
+    assert not {c.name: c for c in report_page._run_charts(run, rows, "t", {})}["t-class-iou.png"].as_table

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import colorsys
 import math
+import re
 from collections.abc import Sequence
 
 import cv2
@@ -26,9 +27,8 @@ from sgcli.structures.rectangles import to_corners
 Colour = tuple[int, int, int]
 
 GREEN: Colour = (0, 230, 0)  # the predicted grasp
-YELLOW: Colour = (255, 215, 0)  # ground-truth grasps
-MAGENTA: Colour = (255, 0, 255)  # the chosen candidate
-WHITE: Colour = (255, 255, 255)  # the ground-truth mask
+YELLOW: Colour = (255, 215, 0)  # the ground truth: its mask (dashed) and its grasps
+WHITE: Colour = (255, 255, 255)  # the chosen candidate: white on a black rim, a pair no scene hides
 BLACK: Colour = (0, 0, 0)
 BACKGROUND: Colour = (28, 28, 32)
 TEXT: Colour = (235, 235, 235)
@@ -40,17 +40,17 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 PAD = 8  # pixels between the parts of a figure
 TITLE_H = 30  # the title line of an episode figure
 LABEL_H = 20  # the caption line above each panel
-CHOSEN_ALPHA = 0.45  # opacity of the chosen candidate's fill
-MAX_GT_GRASPS = 30  # ground-truth grasps drawn per figure (a seeded sample)
+MAX_GT_GRASPS = 5  # ground-truth grasps drawn per figure: the best-scored, spread over the target
 TILE = 128  # support tile side, pixels
+CAPTION_LINES = 3  # lines a support's caption may take (its key, broken after '/' and '#')
 
 
 def palette(n: int) -> list[Colour]:
-    """``n`` distinct saturated colours (golden-ratio hues), none close to the chosen magenta."""
+    """``n`` distinct saturated colours (golden-ratio hues), none close to the ground truth's yellow."""
     out, hue = [], 0.11
     while len(out) < n:
         hue = (hue + 0.618033988749895) % 1.0
-        if 0.75 < hue < 0.92:  # magenta / purple: kept for the chosen candidate
+        if 0.09 < hue < 0.22:  # orange-yellow to yellow-green: kept for the ground truth
             continue
         r, g, b = colorsys.hsv_to_rgb(hue, 0.85, 1.0)
         out.append((int(255 * r), int(255 * g), int(255 * b)))
@@ -196,25 +196,31 @@ def _outline(image: np.ndarray, mask: np.ndarray, colour: Colour, thickness: int
     cv2.drawContours(image, _contours(mask), -1, colour, int(thickness), cv2.LINE_8)
 
 
+def chosen_outline(image: np.ndarray, mask: np.ndarray, thickness: int) -> None:
+    """The chosen candidate, in place: its contour white, ``thickness`` px, on a black rim 2 px
+    wider. No fill: the object keeps its own colours, and white on black shows on every colour
+    an object can have (a tint of one colour vanishes on an object of that colour)."""
+    contours = _contours(mask)
+    cv2.drawContours(image, contours, -1, BLACK, int(thickness) + 2, cv2.LINE_8)
+    cv2.drawContours(image, contours, -1, WHITE, int(thickness), cv2.LINE_8)
+
+
 def _dashed_outline(
-    image: np.ndarray, mask: np.ndarray, colour: Colour, thickness: int, dash: int = 8
+    image: np.ndarray,
+    mask: np.ndarray,
+    colour: Colour,
+    thickness: int,
+    dash: int = 8,
+    rim: Colour | None = None,
 ) -> None:
+    """Dashes of ``colour`` along the mask's contour, each on a ``rim`` 2 px wider when given."""
+    layers = ([(rim, int(thickness) + 2)] if rim is not None else []) + [(colour, int(thickness))]
     for contour in _contours(mask):
         pts = contour.reshape(-1, 2)
-        for start in range(0, len(pts), 2 * dash):
-            seg = pts[start : start + dash + 1]
-            if len(seg) > 1:
-                cv2.polylines(
-                    image, [seg.reshape(-1, 1, 2)], False, colour, int(thickness), cv2.LINE_8
-                )
-
-
-def _tint(image: np.ndarray, mask: np.ndarray, colour: Colour, alpha: float) -> None:
-    if mask.any():
-        region = image[mask].astype(np.float32)
-        image[mask] = np.clip(
-            (1 - alpha) * region + alpha * np.asarray(colour, np.float32), 0, 255
-        ).astype(np.uint8)
+        segments = [pts[i : i + dash + 1].reshape(-1, 1, 2) for i in range(0, len(pts), 2 * dash)]
+        segments = [seg for seg in segments if len(seg) > 1]
+        for col, width in layers:
+            cv2.polylines(image, segments, False, col, width, cv2.LINE_8)
 
 
 def _label_anchor(mask: np.ndarray) -> tuple[float, float, float] | None:
@@ -240,36 +246,52 @@ def _as_masks(candidates, shape: tuple[int, int]) -> list[np.ndarray]:
 # ---- the robot overlay -------------------------------------------------------------------------
 
 
+def overlay_scale(height: int, width: int) -> int:
+    """Frame -> overlay scale: a frame with a long side under 640 px enlarged by the whole factor
+    that reaches 640 (pixel for pixel), any other at its own size (never reduced)."""
+    long_side = max(height, width)
+    return max(1, math.ceil(640 / long_side)) if long_side < 640 else 1
+
+
 def grasp_overlay(
     rgb: np.ndarray,
     mask: np.ndarray | None = None,
     grasp=None,
     candidates=None,
+    scale: int | None = None,
 ) -> np.ndarray:
-    """The camera frame with the decision drawn on it, at the frame's size.
+    """The camera frame with the decision drawn on it, at the frame's full resolution: a small
+    frame is enlarged by a whole factor first (:func:`overlay_scale`), so the lines are drawn
+    finer than its pixels; frame pixel ``(x, y)`` covers overlay pixels ``[x * s, (x + 1) * s)``.
 
     Args:
         rgb: (H, W, 3) uint8.
-        mask: (H, W) bool, the chosen candidate (tinted magenta, outlined).
-        grasp: (5,) rectangle to command (green, jaw plates thick), or None.
+        mask: (H, W) bool, the chosen candidate: its contour white on a black rim (no tint, which
+            vanishes on an object of the tint's colour).
+        grasp: (5,) rectangle to command, frame pixels (green on a black rim, jaw plates thick), or None.
         candidates: (N, H, W) bool or a list of masks: every candidate, outlined thin.
+        scale: a whole enlargement factor (default :func:`overlay_scale`; 1: the frame's size).
 
     Returns:
-        (H, W, 3) uint8, a new image.
+        (H * s, W * s, 3) uint8, a new image.
     """
-    out = np.ascontiguousarray(rgb, dtype=np.uint8).copy()
-    h, w = out.shape[:2]
-    thick = max(1, round(max(h, w) / 320))
-    for m, colour in zip(
-        _as_masks(candidates, (h, w)), palette(len(candidates) if candidates is not None else 0)
-    ):
-        _outline(out, m, colour, thick)
+    frame = np.ascontiguousarray(rgb, dtype=np.uint8)
+    h, w = frame.shape[:2]
+    s = overlay_scale(h, w) if scale is None else int(scale)
+    if s < 1:
+        raise ValueError(f"scale={scale}: a whole factor >= 1")
+    out = cv2.resize(frame, (w * s, h * s), interpolation=cv2.INTER_NEAREST) if s > 1 else frame.copy()
+    thick = max(1, round(max(h, w) * s / 480))
+    masks = _as_masks(candidates, (h, w))
+    for m, colour in zip(masks, palette(len(masks))):
+        _outline(out, _resize_mask(m, (w * s, h * s)), colour, thick)
     if mask is not None:
         mask = np.asarray(mask, bool)
-        _tint(out, mask, MAGENTA, CHOSEN_ALPHA)
-        _outline(out, mask, MAGENTA, thick + 1)
+        if mask.shape != (h, w):
+            raise ValueError(f"mask of shape {mask.shape} on an image of shape {(h, w)}")
+        chosen_outline(out, _resize_mask(mask, (w * s, h * s)), thick + 1)
     if grasp is not None:
-        _grasp_lines(out, grasp, GREEN, 2 * thick + 1, BLACK)
+        _grasp_lines(out, _scale_rects(grasp, s)[0], GREEN, 2 * thick + 1, BLACK)
     return out
 
 
@@ -329,7 +351,7 @@ def _support_tile(rgb: np.ndarray, mask: np.ndarray, side: int) -> np.ndarray:
         crop.astype(np.uint8), size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR
     )
     m = _resize_mask(m, size)
-    _outline(crop, m, MAGENTA, 1)
+    chosen_outline(crop, m, 1)  # the example the classifier matched: drawn as the chosen
     oy, ox = (side - size[1]) // 2, (side - size[0]) // 2
     tile[oy : oy + size[1], ox : ox + size[0]] = crop
     return tile
@@ -369,16 +391,18 @@ def episode_figure(
     support_labels: Sequence[str] | None = None,
     scale: float | None = None,
     seed: int = 0,
+    gt_scores=None,
 ) -> np.ndarray:
     """One episode as a single PNG-ready picture.
 
     Layout, top to bottom: the title; two panels side by side, (left) the
     query with every candidate outlined in its own colour and numbered, the
-    chosen one filled magenta, the ground-truth mask dashed white and the
-    predicted grasp green, (right) the chosen candidate's heatmap H_q (JET
-    colour map over the grey query) with a sample of up to 30 ground-truth
-    grasps of the target (thin yellow) and the predicted grasp; the support
-    tiles (masked crops, their mask outlined); the text lines.
+    chosen one outlined white on a black rim (no fill: the object keeps its
+    colours), the ground-truth mask dashed yellow and the predicted grasp green,
+    (right) the chosen candidate's heatmap H_q (JET colour map over the grey
+    query) with the best of the target's ground-truth grasps (at most
+    ``MAX_GT_GRASPS``, thin yellow) and the predicted grasp; the support tiles
+    (masked crops, their mask outlined) with their full keys; the text lines.
 
     Args:
         query_rgb: (H, W, 3) uint8.
@@ -391,9 +415,11 @@ def episode_figure(
         gt_mask: (H, W) bool, the target class's ground-truth mask.
         title, lines: text drawn above and below (wrapped to the figure's width).
         candidate_labels: text beside each candidate (default ``#i``).
-        support_labels: caption under each support tile.
+        support_labels: caption under each support tile (broken over up to ``CAPTION_LINES`` lines).
         scale: frame -> figure scale (default :func:`display_scale`).
-        seed: seed of the ground-truth grasp sample.
+        seed: seed of the ground-truth grasps' order where their scores tie (or are not given).
+        gt_scores: (N,) scores of ``gt_grasps`` (higher is better): which are drawn
+            (:func:`best_grasps`).
 
     Returns:
         (H', W', 3) uint8 with W' = 3 * PAD + 2 * round(W * scale).
@@ -417,12 +443,19 @@ def episode_figure(
         else [f"#{i}" for i in range(len(masks))]
     )
     left = _segmentation_panel(big, masks, chosen, gt_mask, pred_grasp, labels, s, thick)
-    right, n_gt = _grasp_panel(heatmap, query, (pw, ph), gt_grasps, pred_grasp, s, thick, seed)
+    gt = np.zeros((0, 5)) if gt_grasps is None else np.asarray(gt_grasps, np.float64).reshape(-1, 5)
+    shown = gt[np.sort(best_grasps(gt, gt_scores, MAX_GT_GRASPS, seed))]  # drawn in their given order
+    right = _grasp_panel(heatmap, query, (pw, ph), shown, pred_grasp, s, thick)
 
     width = 3 * PAD + 2 * pw
     k = len(supports)
     tile = int(min(TILE, (width - PAD * (k + 1)) // max(k, 1))) if k else 0
-    support_h = (LABEL_H + tile + LABEL_H + PAD) if k else 0
+    captions = (
+        list(support_labels) if support_labels is not None else [f"support {i + 1}" for i in range(k)]
+    )
+    captions = [break_text(c, tile, CAPTION_SCALE) for c in captions[:k]]
+    caption_h = CAPTION_STEP * max((len(c) for c in captions), default=1) + 6
+    support_h = (LABEL_H + tile + caption_h + PAD) if k else 0
     wrapped = [part for line in lines for part in wrap_text(line, width - 2 * PAD, 0.48)]
     text_h = 22 * len(wrapped) + (PAD if wrapped else 0)
     height = PAD + TITLE_H + LABEL_H + ph + PAD + support_h + text_h + PAD
@@ -431,38 +464,70 @@ def episode_figure(
     put_text(fig, _fit(title, width - 2 * PAD, 0.62, 2), (PAD, PAD + 21), 0.62, TEXT, 2)
     top = PAD + TITLE_H
     n_cand = f"{len(masks)} candidate{'s' if len(masks) != 1 else ''}"
-    put_text(
-        fig,
-        _fit(f"query: {n_cand}, chosen filled, ground truth dashed", pw, 0.45),
-        (PAD, top + 14),
-        0.45,
-        MUTED,
+    caption = _first_fitting(
+        [f"query: {n_cand}, chosen white, ground truth dashed yellow", f"{n_cand}; chosen white, truth dashed"], pw
     )
-    caption = f"heatmap H_q of the chosen; grasps: predicted, ground truth ({n_gt} shown)"
-    put_text(fig, _fit(caption, pw, 0.45), (2 * PAD + pw, top + 14), 0.45, MUTED)
+    put_text(fig, caption, (PAD, top + 14), 0.45, MUTED)
+    count = f"the {len(shown)} best of {len(gt)}" if len(gt) > len(shown) else f"all {len(gt)}"
+    caption = _first_fitting(
+        [f"heatmap H_q of the chosen; grasps: predicted, ground truth ({count})", f"H_q; grasps: predicted, truth ({count})"], pw
+    )
+    put_text(fig, caption, (2 * PAD + pw, top + 14), 0.45, MUTED)
     top += LABEL_H
     fig[top : top + ph, PAD : PAD + pw] = left
     fig[top : top + ph, 2 * PAD + pw : 2 * PAD + 2 * pw] = right
     top += ph + PAD
     if k:
-        captions = (
-            list(support_labels)
-            if support_labels is not None
-            else [f"support {i + 1}" for i in range(k)]
-        )
         _support_row(fig, top, supports, captions, tile)
-        top += LABEL_H + tile + LABEL_H + PAD
+        top += LABEL_H + tile + caption_h + PAD
     for i, line in enumerate(wrapped):
         put_text(fig, line, (PAD, top + 16 + 22 * i), 0.48, TEXT)
     return fig
+
+
+def _first_fitting(texts: Sequence[str], width: int, scale: float = 0.45) -> str:
+    """The first of ``texts`` (longest first) that fits ``width`` pixels, else the last one cut."""
+    for text in texts:
+        if text_width(text, scale) <= width:
+            return _ascii(text)
+    return _fit(texts[-1], width, scale)
+
+
+def best_grasps(rects: np.ndarray, scores=None, n: int = MAX_GT_GRASPS, seed: int = 0) -> np.ndarray:
+    """Indices of at most ``n`` rectangles to draw: the best-scored first, skipping one whose
+    centre lies within a quarter of its opening of one already taken (GraspNet labels many near
+    copies of each grasp), then the skipped ones by score if fewer than ``n`` remain.
+
+    Args:
+        rects: (N, 5) ``[x, y, theta, w, h]``.
+        scores: (N,) higher is better, or None (all equal).
+        seed: the order among equal scores (a seeded shuffle).
+    """
+    rects = np.asarray(rects, np.float64).reshape(-1, 5)
+    if not len(rects):
+        return np.zeros(0, np.int64)
+    scores = np.zeros(len(rects)) if scores is None else np.asarray(scores, np.float64).reshape(-1)
+    if len(scores) != len(rects):
+        raise ValueError(f"{len(scores)} scores for {len(rects)} rectangles")
+    shuffled = np.random.default_rng(seed).permutation(len(rects))
+    order = shuffled[np.argsort(-scores[shuffled], kind="stable")]
+    taken: list[int] = []
+    for i in order:
+        if len(taken) == n:
+            break
+        near = np.hypot(*(rects[taken, :2] - rects[i, :2]).T) < max(2.0, rects[i, 3] / 4)
+        if not near.any():
+            taken.append(int(i))
+    taken += [int(i) for i in order if i not in taken][: n - len(taken)]
+    return np.asarray(taken, np.int64)
 
 
 def _segmentation_panel(
     big: np.ndarray, masks: list[np.ndarray], chosen: int, gt_mask, pred_grasp, labels: list[str],
     s: float, thick: int,
 ) -> np.ndarray:  # fmt: skip
-    """The left panel: every candidate outlined and numbered, the chosen filled, the ground truth
-    dashed, the predicted grasp."""
+    """The left panel: every candidate outlined and numbered, the chosen outlined white on black,
+    the ground truth dashed yellow, the predicted grasp."""
     ph, pw = big.shape[:2]
     left = big.copy()
     colours = palette(len(masks))
@@ -470,73 +535,133 @@ def _segmentation_panel(
     for i, m in enumerate(scaled):
         if i != chosen:
             _outline(left, m, colours[i], thick)
+    if gt_mask is not None:  # under the chosen: where they coincide, the chosen's white shows
+        gt = _resize_mask(np.asarray(gt_mask, bool), (pw, ph))
+        _dashed_outline(left, gt, YELLOW, thick + 1, rim=BLACK)
     if chosen >= 0:
-        _tint(left, scaled[chosen], MAGENTA, CHOSEN_ALPHA)
-        _outline(left, scaled[chosen], MAGENTA, thick + 1)
-    if gt_mask is not None:
-        _dashed_outline(left, _resize_mask(np.asarray(gt_mask, bool), (pw, ph)), WHITE, thick + 1)
+        chosen_outline(left, scaled[chosen], thick + 1)
+    if gt_mask is not None and chosen >= 0:  # the dashes again, thin, inside the chosen's line
+        _dashed_outline(left, gt, YELLOW, thick)
     if pred_grasp is not None:  # under the labels: the right panel shows it unobstructed
         _grasp_lines(left, _scale_rects(pred_grasp, s)[0], GREEN, 2 * thick + 1, BLACK)
-    _place_labels(left, masks, chosen, labels, colours, s)
+    for i, (x, y) in label_positions(masks, labels, chosen, s, (pw, ph)).items():
+        _tag(left, labels[i], x, y, WHITE if i == chosen else colours[i])
     return left
 
 
-def _place_labels(
-    left: np.ndarray, masks: list[np.ndarray], chosen: int, labels: list[str], colours, s: float
-) -> None:
-    """Each candidate's label above its mask (below when there is no room), moved past the
-    labels already placed; the chosen's first."""
-    ph, pw = left.shape[:2]
-    placed: list[tuple[float, float, float]] = []  # centre x, baseline y, width of each label
+LABEL_SCALE = 0.42  # candidate labels' text scale
+_LABEL_GAP = 3  # pixels kept between two labels' boxes
+
+
+def _label_box(text: str, x: float, y: float) -> tuple[float, float, float, float]:
+    """The box ``_tag`` fills for ``text`` with its baseline at (x, y): (x0, y0, x1, y1)."""
+    (tw, th), base = cv2.getTextSize(_ascii(text), FONT, LABEL_SCALE, 1)
+    return x - 2, y - th - 2, x + tw + 1, y + base - 1
+
+
+def label_positions(
+    masks: list[np.ndarray], labels: list[str], chosen: int, s: float, size: tuple[int, int]
+) -> dict[int, tuple[float, float]]:
+    """Where each candidate's label goes in a panel of ``size`` (w, h) drawn at scale ``s``:
+    candidate index -> (x, baseline y). Just above its mask, else just below, else the nearest
+    free place further up or down (and sideways); no two labels' boxes overlap while any free
+    place is left in the panel. The chosen's label is placed first, then the others by index;
+    a candidate with an empty label gets none."""
+    pw, ph = size
+    placed: dict[int, tuple[float, float]] = {}
+    boxes: list[tuple[float, float, float, float]] = []
+
+    def clash(box) -> float:
+        out = 0.0 if box[0] >= 0 and box[1] >= 0 and box[2] <= pw and box[3] <= ph else 1e9
+        for b in boxes:
+            dx = min(box[2], b[2]) - max(box[0], b[0]) + _LABEL_GAP
+            dy = min(box[3], b[3]) - max(box[1], b[1]) + _LABEL_GAP
+            if dx > 0 and dy > 0:
+                out += dx * dy
+        return out
+
     order = sorted(range(len(masks)), key=lambda i: (i != chosen, i))
     for i in order:
         anchor = _label_anchor(masks[i]) if i < len(labels) and labels[i] else None
         if anchor is None:
             continue
-        tw = text_width(labels[i], 0.42)
-        x = min(max(3.0, (anchor[0] + 0.5) * s - tw / 2), pw - tw - 3)
-        y = anchor[1] * s - 5  # above the mask, clear of its middle where grasps are drawn
-        if y < 14:
-            y = min(ph - 5.0, (anchor[2] + 1) * s + 15)  # no room: below it
-        step = -17.0  # past labels already placed: upwards, then downwards from the top
-        for _ in range(12):
-            if not any(
-                abs(x + tw / 2 - a) < (tw + c) / 2 + 4 and abs(y - b) < 17 for a, b, c in placed
-            ):
-                break
-            if y + step < 14:
-                step = 17.0
-            y = min(ph - 5.0, y + step)
-        placed.append((x + tw / 2, y, tw))
-        _tag(left, labels[i], x, y, MAGENTA if i == chosen else colours[i])
+        x0, y0, x1, y1 = _label_box(labels[i], 0, 0)
+        tw, th = x1 - x0, y1 - y0
+        cx = (anchor[0] + 0.5) * s - tw / 2
+        above, below = anchor[1] * s - 5, (anchor[2] + 1) * s + th
+        trials = []
+        for step in range(0, int(ph // (th + _LABEL_GAP)) + 2):
+            dy = step * (th + _LABEL_GAP)
+            for shift in (0.0, -0.6 * tw, 0.6 * tw, -1.2 * tw, 1.2 * tw):
+                trials += [(cx + shift, above - dy), (cx + shift, below + dy)]
+        best, best_cost = None, math.inf
+        for x, y in trials:
+            x = min(max(2.0, x), pw - tw + 1)
+            y = min(max(th - 1.0, y), ph - 1.0)
+            cost = clash(_label_box(labels[i], x, y))
+            if cost < best_cost:
+                best, best_cost = (x, y), cost
+                if cost == 0:
+                    break
+        placed[i] = best
+        boxes.append(_label_box(labels[i], *best))
+    return placed
 
 
 def _grasp_panel(
-    heatmap, query: np.ndarray, size: tuple[int, int], gt_grasps, pred_grasp, s: float, thick: int, seed: int
-) -> tuple[np.ndarray, int]:
-    """The right panel: the heatmap over the grey query, a seeded sample of the ground-truth
-    grasps and the predicted grasp; and how many ground-truth grasps it shows."""
+    heatmap, query: np.ndarray, size: tuple[int, int], gt: np.ndarray, pred_grasp, s: float, thick: int
+) -> np.ndarray:
+    """The right panel: the heatmap over the grey query, the ground-truth grasps given (thin
+    yellow on a black rim) and the predicted grasp."""
     right = _heat_panel(heatmap, query, size)
-    gt = np.zeros((0, 5)) if gt_grasps is None else np.asarray(gt_grasps, np.float64).reshape(-1, 5)
-    if len(gt) > MAX_GT_GRASPS:
-        gt = gt[np.sort(np.random.default_rng(seed).choice(len(gt), MAX_GT_GRASPS, replace=False))]
     for rect in _scale_rects(gt, s):
-        _grasp_lines(right, rect, YELLOW, thick, None)
+        _grasp_lines(right, rect, YELLOW, thick, BLACK)
     if pred_grasp is not None:
         _grasp_lines(right, _scale_rects(pred_grasp, s)[0], GREEN, 2 * thick + 1, BLACK)
-    return right, len(gt)
+    return right
 
 
-def _support_row(fig: np.ndarray, top: int, supports, captions: list[str], tile: int) -> None:
-    """The support tiles (masked crops) with their captions, drawn into ``fig`` from row ``top``."""
+CAPTION_SCALE = 0.38  # support captions' text scale
+CAPTION_STEP = 14  # pixels between their lines
+
+
+def break_text(text: str, width: int, scale: float = CAPTION_SCALE, max_lines: int = CAPTION_LINES) -> list[str]:
+    """``text`` broken into lines of at most ``width`` pixels, after a '/', '#' or space where it
+    can (a key ``scene_0004/kinect/0001#3`` keeps its parts whole), else inside a part; only a
+    text that needs more than ``max_lines`` lines is cut ('..' at the start of the last)."""
+    text = _ascii(text)
+    parts = [p for p in re.split(r"(?<=[/# ])", text) if p]
+    lines, line = [], ""
+    for part in parts:
+        while part:
+            if text_width(line + part, scale) <= width:
+                line, part = line + part, ""
+            elif line:
+                lines.append(line)
+                line = ""
+            else:  # a part wider than a line alone: as many characters as fit
+                n = 1
+                while n < len(part) and text_width(part[: n + 1], scale) <= width:
+                    n += 1
+                lines.append(part[:n])
+                part = part[n:]
+    if line or not lines:
+        lines.append(line)
+    if len(lines) > max_lines:
+        lines = lines[: max_lines - 1] + [_fit("".join(lines[max_lines - 1 :]), width, scale, keep_end=True)]
+    return lines
+
+
+def _support_row(fig: np.ndarray, top: int, supports, captions: list[list[str]], tile: int) -> None:
+    """The support tiles (masked crops) with their captions (lines each), drawn into ``fig`` from row ``top``."""
     k = len(supports)
     put_text(fig, f"{k} support{'s' if k != 1 else ''} (masked crops)", (PAD, top + 14), 0.45, MUTED)
     top += LABEL_H
     for i, (srgb, smask) in enumerate(supports):
         x = PAD + i * (tile + PAD)
         fig[top : top + tile, x : x + tile] = _support_tile(np.asarray(srgb, np.uint8), smask, tile)
-        caption = captions[i] if i < len(captions) else ""
-        put_text(fig, _fit(caption, tile, 0.38, keep_end=True), (x, top + tile + 15), 0.38, MUTED)
+        for j, line in enumerate(captions[i] if i < len(captions) else []):
+            put_text(fig, line, (x, top + tile + 15 + CAPTION_STEP * j), CAPTION_SCALE, MUTED)
 
 
 # ---- charts ------------------------------------------------------------------------------------

@@ -105,6 +105,7 @@ class EpisodeDetails:
     grasp_source: str = ""  # "heads", "results" or "" (no grasp)
     grasp_quality: float | None = None
     class_name: str = ""
+    gt_scores: np.ndarray | None = None  # (N,) of gt_grasps: the picture draws the best few
 
     @property
     def grasp(self) -> np.ndarray | None:
@@ -194,8 +195,8 @@ class EpisodeDetails:
         out.append(f"diagnosis: {self.diagnosis()}")
         out.append("supports: " + ", ".join(self.support_keys))
         out.append(
-            "legend: outlines = candidates, magenta fill = chosen, dashed white = ground-truth mask, "
-            "green = predicted grasp (thick jaw plates), yellow = ground-truth grasps"
+            "legend: outlines = candidates, white on black = chosen, dashed yellow = ground-truth mask, "
+            "green = predicted grasp (thick jaw plates), yellow = the best ground-truth grasps"
         )
         return out
 
@@ -234,6 +235,7 @@ class EpisodeDetails:
             support_labels=self.support_keys,
             scale=scale,
             seed=seed,
+            gt_scores=self.gt_scores,
         )
 
 
@@ -290,9 +292,8 @@ def episode_details(
     class_id = int(row["class_id"])
     gt_mask = frame.class_mask(class_id)
     instance_ids = [j for j, c in frame.instance_classes.items() if c == class_id]
-    gt_grasps = frame.grasps.rects[np.isin(frame.grasps.instance_ids, instance_ids)].astype(
-        np.float64
-    )
+    on_target = np.isin(frame.grasps.instance_ids, instance_ids)
+    gt_grasps = frame.grasps.rects[on_target].astype(np.float64)
     supports, support_keys = [], []
     for text in row.get("supports", []):
         ref = SupportRef.parse(text)
@@ -341,6 +342,7 @@ def episode_details(
         grasp_source=source,
         grasp_quality=quality,
         class_name=dataset.class_names().get(class_id, ""),
+        gt_scores=frame.grasps.scores[on_target].astype(np.float64),
     )
 
 

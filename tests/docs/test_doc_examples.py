@@ -8,17 +8,25 @@ in order. A block that needs more says so on the line before its fence:
     <!-- needs: real-data -->      GraspNet-1B / OCID-grasp, or your robot's own pictures
     <!-- needs: checkpoints -->    SAM / PMF / DINO weights
     <!-- needs: cluster -->        a SLURM cluster
-    <!-- needs: make -->          the Makefile targets themselves (the demo, the whole suite)
-    <!-- needs: minutes -->       a recipe of several CPU minutes (the pictures of the docs)
+    <!-- needs: make -->          the Makefile targets themselves (the demo, the whole suite), or
+                                  the test suite run from the repository's root
+    <!-- needs: minutes -->       a recipe of several CPU minutes (the pictures of the docs, the
+                                  ground-truth heatmap ablation of docs/grasp.md): run only by
+                                  the opt-in test_the_slow_examples_of_a_page
 
 and ``<!-- file: NAME -->`` before a block saves it as NAME (a split file the next block reads).
 
-The test builds a small demo (``sgcli synth`` + the stages ``make demo`` runs, fewer episodes)
-once, then runs each page's blocks in a copy of it: bash blocks through ``bash`` with ``sgcli``
-on PATH, Python blocks through the project's interpreter. The ``sgcli`` on PATH hands its
-arguments to this test process, which runs them through the CLI in-process (a Python start with
-torch per command would take most of the test's time); exit codes, stdout and stderr go back
-to bash as a real process would give them.
+The test runs ``make demo`` itself once (the Makefile's own recipe, not a copy of its commands),
+made small through the Makefile's variables (``DEMO_SMALL``: fewer and smaller frames, fewer
+episodes and epochs), then runs each page's blocks in a copy of what it wrote: bash blocks
+through ``bash`` with ``sgcli`` on PATH, Python blocks through the project's interpreter. The
+``sgcli`` on PATH (the demo's too) hands its arguments to this test process, which runs them
+through the CLI in-process (a Python start with torch per command would take most of the test's
+time); exit codes, stdout and stderr go back to bash as a real process would give them.
+
+Blocks marked ``minutes`` run only in :func:`test_the_slow_examples_of_a_page`, with
+``SGCLI_DOCS_SLOW=1`` (with the page's other blocks, all in the page's order), e.g.
+``SGCLI_DOCS_SLOW=1 .venv/bin/python -m pytest tests/docs -k 'slow and grasp'``.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import shutil
 import socketserver
 import stat
@@ -161,40 +170,94 @@ def sgcli_on_path(tmp_path_factory):
 
 # ---- the demo, as `make demo` leaves it (smaller) -----------------------------------------------
 
+#: the Makefile's variables that make the demo small enough for the suite: ``make demo`` runs its
+#: own commands with these sizes (its other options, ``--augment`` among them, as they are)
+DEMO_SMALL = {
+    "DEMO_SCENES": "8",
+    "DEMO_FRAMES": "4",
+    "DEMO_CLASSES": "8",
+    "DEMO_SIZE": "160x120",
+    "DEMO_TRAIN_EPISODES": "8",
+    "DEMO_EPISODES": "4",
+    "DEMO_EPOCHS": "2",
+}
+#: what ``make demo`` must not take from this process's environment or an outer ``make test``
+_MAKE_ENV = ("MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEOVERRIDES", "DEMO_", "SGCLI_", "GRASPNET_ROOT", "OCID_ROOT")
 
-def cli(*args) -> None:
-    state.quiet = state.debug = False
-    result = runner.invoke(app, ["--quiet", *[str(a) for a in args]])
-    assert result.exit_code == 0, (args, result.output)
+
+def make_demo_args(demo_dir: Path, small: bool = True) -> list[str]:
+    """``make demo`` with the demo in ``demo_dir``, made small (``DEMO_SMALL``), its ``sgcli`` the
+    one on PATH and the virtual environment's install step left out (``STAMP=``)."""
+    sizes = [f"{k}={v}" for k, v in DEMO_SMALL.items()] if small else []
+    return ["make", "-s", "-C", str(REPO), "demo", "STAMP=", "SGCLI=sgcli", f"DEMO_DIR={demo_dir}", *sizes]
+
+
+def make_env(bin_dir: Path | None = None) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(_MAKE_ENV)}
+    if bin_dir is not None:
+        env["PATH"] = f"{bin_dir}{os.pathsep}{env['PATH']}"
+    return env
+
+
+def demo_commands(demo_dir: Path, small: bool = True) -> list[list[str]]:
+    """The commands ``make demo`` runs (``make -n``), each split as the shell would."""
+    if shutil.which("make") is None:
+        pytest.fail("no make on PATH: the docs test runs `make demo` (install make)")
+    make, *args = make_demo_args(demo_dir, small)
+    result = subprocess.run([make, "-n", *args], env=make_env(), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    return [shlex.split(line) for line in result.stdout.splitlines() if line.strip()]
+
+
+def test_the_small_demo_is_make_demo_with_other_sizes(tmp_path):
+    """Every variable of ``DEMO_SMALL`` is one the demo's recipe reads (a renamed one would leave
+    that part of the demo full size, silently), and only sizes differ from the Makefile's own
+    ``make demo``: the same commands, with the same options in the same places."""
+    makefile = (REPO / "Makefile").read_text()
+    for name in DEMO_SMALL:
+        assert re.search(rf"^{name} \?=", makefile, re.M), f"the Makefile has no `{name} ?=` (DEMO_SMALL)"
+    small, full = demo_commands(tmp_path), demo_commands(tmp_path, small=False)
+    assert len(small) == len(full) >= 5 and all(c[0] == "sgcli" for c in small + full)
+    sizes = set(DEMO_SMALL.values())
+    changed = set()
+    for ours, theirs in zip(small, full):
+        assert len(ours) == len(theirs), (ours, theirs)
+        for a, b in zip(ours, theirs):
+            assert a == b or a in sizes, (ours, theirs)
+            if a != b:
+                changed.add(a)
+    assert changed == sizes, f"DEMO_SMALL values that change no command: {sorted(sizes - changed)}"
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory, one_thread):
-    """A working folder holding demo/graspnet and demo/cache: what the examples read of what
-    `make demo` writes (its dataset's layout and its heads, at 10 epochs), with smaller frames
-    and fewer episodes; the other files of the demo are written by the examples that read them."""
+def demo(tmp_path_factory, one_thread, sgcli_on_path):
+    """A working folder holding demo/: what ``make demo`` writes, run by make itself (its recipe,
+    with ``DEMO_SMALL``'s sizes), its sgcli the in-process one on PATH."""
     work = tmp_path_factory.mktemp("demo")
-    demo = ["--root", work / "demo/graspnet", "--cache", work / "demo/cache"]
-    cli("synth", work / "demo/graspnet", "--scenes", 8, "--frames", 4, "--classes", 8, "--size", "160x120", "--seed", 0)
-    cli("propose", "graspnet", *demo)
-    cli("score", "graspnet", *demo, "--split", "train", "--shots", 1, "--episodes", 8)
-    for fold in range(4):
-        cli("score", "graspnet", *demo, "--split", "10i", "--fold", fold, "--shots", 1, "--episodes", 4)
-    cli("train-heads", "graspnet", *demo, "--preset", "cpu", "--epochs", 10)
+    demo_commands(work / "demo")  # make is there and the recipe is readable
+    result = subprocess.run(
+        make_demo_args(work / "demo"), env=make_env(sgcli_on_path), capture_output=True, text=True, timeout=900
+    )
+    assert result.returncode == 0, f"make demo failed\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+    assert (work / "demo/cache/graspnet-kinect/classic+handcrafted/heads-cpu.pt").is_file()
     return work
 
 
 RUNNABLE = [(page, [b for b in blocks(page) if b.lang in RUN and b.needs is None]) for page in PAGES]
+#: pages with blocks that take minutes: run by the opt-in test only
+SLOW = [(page, [b for b in blocks(page) if b.lang in RUN and b.needs == "minutes"]) for page in PAGES]
+SLOW = [(page, slow) for page, slow in SLOW if slow]
+SLOW_ENV = "SGCLI_DOCS_SLOW"
 RAN: list[str] = []
 
 
-def run_bash(block: Block, cwd: Path, bin_dir: Path) -> None:
+def run_bash(block: Block, cwd: Path, bin_dir: Path, timeout: float = 600) -> None:
     script = cwd / ".block.sh"
     # ERR trap: every failing command is named, not only the last one (bash runs on past it).
     script.write_text("trap 'echo \"docs-test: exit $? from: $BASH_COMMAND\" >&2' ERR\n" + block.text)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SGCLI_", "GRASPNET_ROOT", "OCID_ROOT"))}
     env["PATH"] = f"{bin_dir}{os.pathsep}{env['PATH']}"
-    result = subprocess.run(["bash", str(script)], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    result = subprocess.run(["bash", str(script)], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     failed = [line for line in result.stderr.splitlines() if line.startswith("docs-test: exit ")]
     allowed = [f for f in failed if f.startswith(f"docs-test: exit {GRASP_NOT_FOUND} from: sgcli grasp ")]
     detail = f"{block.name}\n--- stdout\n{result.stdout[-3000:]}\n--- stderr\n{result.stderr[-3000:]}"
@@ -202,34 +265,58 @@ def run_bash(block: Block, cwd: Path, bin_dir: Path) -> None:
     assert "Traceback" not in result.stderr, detail
 
 
-def run_python(block: Block, cwd: Path) -> None:
+def run_python(block: Block, cwd: Path, timeout: float = 600) -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SGCLI_", "GRASPNET_ROOT", "OCID_ROOT"))}
     env["PYTHONPATH"] = str(REPO)
     env["OMP_NUM_THREADS"] = "1"
-    result = subprocess.run([sys.executable, "-c", block.text], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    result = subprocess.run([sys.executable, "-c", block.text], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     assert result.returncode == 0, f"{block.name}\n--- stdout\n{result.stdout[-3000:]}\n--- stderr\n{result.stderr[-3000:]}"
+
+
+def run_page(page: Path, demo: Path, bin_dir: Path, work: Path, slow: bool = False) -> int:
+    """Run a page's blocks in order in a copy of the demo (with ``slow``, the ``minutes`` ones
+    too); the number run."""
+    shutil.copytree(demo, work)  # each page starts from the demo as `make demo` left it
+    ran = 0
+    for block in blocks(page):
+        if block.file is not None:
+            (work / block.file).write_text(block.text)
+        if block.lang not in RUN or block.needs not in ((None, "minutes") if slow else (None,)):
+            continue
+        started = time.perf_counter()
+        timeout = 3600 if block.needs == "minutes" else 600
+        if RUN[block.lang] == "bash":
+            run_bash(block, work, bin_dir, timeout)
+        else:
+            run_python(block, work, timeout)
+        RAN.append(block.name)
+        ran += 1
+        print(f"\n{block.name}: {time.perf_counter() - started:.1f} s")
+    print(f"\n{page.relative_to(REPO)}: {ran} example(s) run")
+    return ran
 
 
 @pytest.mark.parametrize("page, runnable", RUNNABLE, ids=[str(p.relative_to(REPO)) for p, _ in RUNNABLE])
 def test_the_examples_of_a_page_run_after_make_demo(page, runnable, demo, sgcli_on_path, tmp_path):
-    if not runnable:
-        return
-    work = tmp_path / "work"
-    shutil.copytree(demo, work)  # each page starts from the demo as `make demo` left it
-    every = blocks(page)
-    for block in every:
-        if block.file is not None:
-            (work / block.file).write_text(block.text)
-        if block.lang not in RUN or block.needs is not None:
-            continue
-        started = time.perf_counter()
-        if RUN[block.lang] == "bash":
-            run_bash(block, work, sgcli_on_path)
-        else:
-            run_python(block, work)
-        RAN.append(block.name)
-        print(f"\n{block.name}: {time.perf_counter() - started:.1f} s")
-    print(f"\n{page.relative_to(REPO)}: {len(runnable)} example(s) run")
+    if runnable:
+        assert run_page(page, demo, sgcli_on_path, tmp_path / "work") == len(runnable)
+
+
+@pytest.mark.skipif(os.environ.get(SLOW_ENV) != "1", reason=f"blocks that take minutes: {SLOW_ENV}=1 runs them")
+@pytest.mark.parametrize("page, slow", SLOW, ids=[str(p.relative_to(REPO)) for p, _ in SLOW])
+def test_the_slow_examples_of_a_page(page, slow, demo, sgcli_on_path, tmp_path):
+    """The page's ``minutes`` blocks, in the page's order among its other blocks (opt-in)."""
+    runnable = dict(RUNNABLE)[page]
+    assert run_page(page, demo, sgcli_on_path, tmp_path / "work", slow=True) == len(runnable) + len(slow)
+
+
+def test_the_slow_examples_are_marked_and_known():
+    """The block of docs/grasp.md that trains on ground-truth heatmaps for 10 epochs (16-21
+    minutes after the real `make demo`, issue 28) is marked ``minutes``, so the opt-in test runs it."""
+    grasp = REPO / "docs/grasp.md"
+    gt = [b for b in blocks(grasp) if "--heatmap gt" in b.text and b.lang in RUN]
+    assert gt and all(b.needs == "minutes" for b in gt), [b.name for b in gt]
+    assert grasp in dict(SLOW)
 
 
 def test_the_docs_have_runnable_examples():
