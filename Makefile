@@ -17,7 +17,7 @@ DEMO_FRAMES ?= 6
 DEMO_CLASSES ?= 16
 DEMO_SIZE ?= 320x240
 DEMO_TRAIN_EPISODES ?= 200
-# 16 epochs: the angle head leaves chance after about 150 steps (23 a epoch here; docs/grasp.md)
+# 16 epochs: the angle head leaves chance after about 150 steps (23 a epoch here; docs/experiments/grasp.md)
 DEMO_EPOCHS ?= 16
 # flips (and a translated crop) instead of FSG-Net's +-5 degree rotation, the code's default: on
 # this data the angle head learns orientation with them (held-out within_30 0.62 against 0.43)

@@ -247,7 +247,7 @@ def train_heads(
     where the angle and width losses count (``labelled``, the default: every pixel under a drawn
     grasp's patch, every object's with ``maps="all"``; ``graspable``: the target's patches only,
     the pixels the decoder reads; ``all``: every pixel with FSG-Net's class weights, the
-    background included, which collapses the angle head on the demo; docs/grasp.md). A seeded
+    background included, which collapses the angle head on the demo; docs/experiments/grasp.md). A seeded
     ``validation_fraction`` of the frames is held out; after every epoch the head's figures on
     them are recorded (``sgcli.grasp.validation``) with the best epoch; ``keep`` says whose
     weights the head keeps (``last``, the default: a held-out set of a few frames picks a noisy

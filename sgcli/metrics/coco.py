@@ -14,7 +14,7 @@ its images a chunk at a time with pycocotools' own ``COCOeval.evaluate`` and
 keeps of each per-image result only the four arrays ``accumulate`` reads, packed
 in one array (exact AP must keep every detection's score and matches: an
 evaluate run grows about 1.6 KB per image up to 30k images, 3.3 KB from 30k to
-100k, docs/propose.md); one
+100k, docs/experiments/propose.md); one
 ``accumulate`` and ``summarize`` over them all gives the numbers a one-shot
 COCOeval of the written files gives (``evaluateImg`` looks at one image and
 one category, so the chunks change nothing; tested equal). The images,

@@ -1,5 +1,5 @@
-"""Every shell and Python example of README.md and docs/*.md runs as written after ``make demo``
-(issue 17), or is marked as needing what the test cannot have.
+"""Every shell and Python example of README.md, docs/*.md and docs/experiments/*.md runs as
+written after ``make demo`` (issue 17), or is marked as needing what the test cannot have.
 
 The convention the docs follow: examples use the demo's paths as ``make demo`` writes them
 (``--root demo/graspnet --cache demo/cache``), and the blocks of one page build on each other,
@@ -52,7 +52,12 @@ from sgcli.cli import app
 from sgcli.cli._console import console, err_console, state
 from tests.conftest import REPO
 
-PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+#: README, the user pages and the record of experiments (docs/experiments/, issue 28 item 7)
+PAGES = [
+    REPO / "README.md",
+    *sorted((REPO / "docs").glob("*.md")),
+    *sorted((REPO / "docs" / "experiments").glob("*.md")),
+]
 RUN = {"bash": "bash", "sh": "bash", "shell": "bash", "console": "bash", "python": "python", "py": "python"}
 NOT_RUN = {"json", "text", "toml", "yaml", "ini", "html", "markdown", "md"}  # data and output, not code
 NEEDS = {"real-data", "checkpoints", "cluster", "make", "minutes"}

@@ -11,7 +11,7 @@ head is checked to fail the same floors.
 
 The floors are shares over 48 held-out boxes, set below the lowest share
 measured over 10 training seeds, 1 and 2 threads and torch's default, AVX2 and
-AVX-512 kernels (docs/grasp.md has the table): a trained network's weights
+AVX-512 kernels (docs/reproduce.md has the table): a trained network's weights
 differ between CPUs, so no assertion here depends on one run's exact bins.
 ``SGCLI_TEST_SEED`` picks the seed (docs/reproduce.md: the command that runs
 these tests over seeds, threads and kernels).
@@ -39,7 +39,7 @@ SIZE = 64  # frames are SIZE x SIZE, the tiny preset's grid
 FX = 300.0
 #: a preset small enough to train in seconds: the real UNet and training code, small widths. The
 #: angle UNet at (8, 16, 32) stayed on its plateau (loss ratio 0.97) for 1 of 14 seeds; at
-#: (16, 32, 64) it left it for every seed measured (docs/grasp.md)
+#: (16, 32, 64) it left it for every seed measured (docs/experiments/grasp.md)
 TINY = HeadsPreset("tiny", (4, 8, 16), (16, 32, 64), (8, 16, 32), SIZE, 3e-3, 8, 4.0)
 
 
@@ -135,7 +135,7 @@ def angle_apart(a: float, b: float) -> float:
 #: held-out boxes: their own orientations and positions (a generator the training never used)
 HELD_OUT = 48
 #: the floors on the held-out shares (chance: 3 of 18 bins lie within 15 degrees, 1/6; a head
-#: that ignores its input turns by 0); the lowest shares measured are in docs/grasp.md
+#: that ignores its input turns by 0); the lowest shares measured are in docs/reproduce.md
 RIGHT_FLOOR = 0.7
 TURNED_FLOOR = 0.7
 

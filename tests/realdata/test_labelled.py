@@ -1,7 +1,7 @@
 """Floors on the real labelled RGB-D frames (issue 25; the measures in tests/realdata/labelled.py).
 
 The floors keep what is reached, a little below the figures measured (the
-figures: docs/propose.md and docs/grasp.md; ``benchmarks/bench_realframes.py``
+figures: docs/propose.md and docs/experiments/grasp.md; ``benchmarks/bench_realframes.py``
 prints them per frame). A change that loses on these frames fails here.
 """
 

@@ -55,7 +55,7 @@ The approach is along the table's normal, not the camera's axis (the table is ti
 12-28 degrees to it): a rect row is the image of a grasp from straight above the
 table, as the family rows are.
 
-:func:`agreement` compares these labels with the per-family ones (docs/datasets.md).
+:func:`agreement` compares these labels with the per-family ones (docs/experiments/datasets.md).
 """
 
 from __future__ import annotations
