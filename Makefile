@@ -61,8 +61,12 @@ install: $(STAMP)
 # Re-install when the project's dependencies change.
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet --upgrade pip setuptools wheel
+	$(BIN)/python -m pip install --quiet -e ".[dev,mobile-sam]"
+	# sam2 (the SAM 2 backend's extra) ships as source built against torch: built here with the
+	# venv's torch, not in an isolated build environment (which would download torch again),
+	# and without its optional CUDA extension
+	SAM2_BUILD_CUDA=0 $(BIN)/python -m pip install --quiet --no-build-isolation -e ".[sam2]"
 	touch $(STAMP)
 
 test: $(STAMP)

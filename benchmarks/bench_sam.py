@@ -33,9 +33,24 @@ nested blobs around it, and the filters and NMS keep a realistic share. The
 decoder's cost does not depend on its weights' values; the share of prompts
 whose masks are computed ("prompts upscaled") does, and is printed.
 
+With ``--backends sam,sam2,mobile-sam`` it compares the SAM-family
+backends instead, on the same frame and grid: SAM 1 ViT-B (``sam``), SAM 2.1
+(``sam2``, the sizes of ``--sam2-models``, built from the sam2 package's
+configs) and MobileSAM (``mobile-sam``), each randomly initialised from the
+seed and shaped as in its tests (``shape_sam``, ``shape_sam2``), each run
+through its official generator and through sgcli's backend: encoder, decoder
+and post-processing seconds (the encoder is ``set_image``; the decoder SAM's
+``MaskDecoder`` / sgcli's ``decode_prompts`` / SAM 2's ``sam_mask_decoder``
+with its prompt encoder; post-processing the rest of the run), the peak RSS
+rise of each run, the candidates kept and how many equal the official masks
+at the same rank. SAM 2's predicted IoU is a sigmoid (about 0.48-0.58 on the
+shaped model), so its IoU threshold is ``--sam2-pred-iou-thresh`` (0.5: about
+half of the outputs pass, as 0.25 does for the shaped SAM decoders).
+
     .venv/bin/python benchmarks/bench_sam.py --points-per-side 16
     .venv/bin/python benchmarks/bench_sam.py --sweep 16,32,64,128 --threads 1,2
     .venv/bin/python benchmarks/bench_sam.py --device cuda --encoder-autocast bf16
+    .venv/bin/python benchmarks/bench_sam.py --backends sam,sam2,mobile-sam --threads 1
 """
 
 from __future__ import annotations
@@ -43,6 +58,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import cv2
@@ -405,6 +421,162 @@ def sweep(bench: Bench) -> None:
                   f"post {p['post'] * per:.2f}, wall {wall * per:.2f}", flush=True)
 
 
+class _TimedCall:
+    """Replaces ``owner.name`` (a method or a module) by a timed wrapper until :meth:`restore`."""
+
+    def __init__(self, owner, name: str, clock: Clock) -> None:
+        self.owner, self.name, self.clock, self.seconds = owner, name, clock, 0.0
+        self.original = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            start = clock()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.seconds += clock() - start
+
+        setattr(owner, name, timed)
+
+    def restore(self) -> None:
+        setattr(self.owner, self.name, self.original)
+
+
+def _measure(clock: Clock, call, timers: dict) -> tuple[object, dict[str, float], float]:
+    """(output, seconds per phase, peak RSS rise in MB) of ``call()``; ``timers`` name the
+    encoder and decoder wrappers (made by the caller, restored here)."""
+    before = _status_mb("VmRSS:")
+    can_reset = reset_peak_rss()
+    start = clock()
+    try:
+        output = call()
+    finally:
+        for timer in timers.values():
+            timer.restore()
+    total = clock() - start
+    rise = _status_mb("VmHWM:") - before if can_reset else float("nan")
+    encoder, decoder = timers["encoder"].seconds, timers["decoder"].seconds
+    return output, {"encoder": encoder, "decoder": decoder, "post": total - encoder - decoder}, rise
+
+
+def _sam_family_runs(name: str, args, rgb: np.ndarray, frame: Frame, clock: Clock, device: torch.device):
+    """[(label, run name, output, phases, rise)] of one backend: its official generator, then sgcli."""
+    settings = dict(
+        points_per_side=args.points_per_side,
+        points_per_batch=args.points_per_batch,
+        stability_score_thresh=args.stability_score_thresh,
+        box_nms_thresh=args.box_nms_thresh,
+    )
+    runs = []
+    if name in ("sam", "mobile-sam"):
+        settings["pred_iou_thresh"] = args.pred_iou_thresh
+        torch.manual_seed(args.seed)
+        if name == "sam":
+            official_model = sam_model_registry["vit_b"](checkpoint=None)
+            label, generator_class = "SAM 1 vit_b", SamAutomaticMaskGenerator
+        else:
+            with warnings.catch_warnings():  # timm's deprecations, as sgcli.segment.mobile_sam
+                warnings.simplefilter("ignore")
+                import mobile_sam
+
+            from sgcli.segment.mobile_sam import build_mobile_sam
+
+            official_model = mobile_sam.build_sam_vit_t()
+            label, generator_class = "MobileSAM vit_t", mobile_sam.SamAutomaticMaskGenerator
+        official_model = shape_sam(official_model.to(device).eval(), calibration_image=rgb)
+        if name == "sam":
+            model = official_model
+        else:
+            model = build_mobile_sam().to(device)
+            model.load_state_dict(official_model.state_dict())
+        generator = generator_class(official_model, output_mode="binary_mask", **settings)
+        predictor_class = type(generator.predictor)
+        timers = {
+            "encoder": _TimedCall(predictor_class, "set_image", clock),
+            "decoder": _TimedCall(type(official_model.mask_decoder), "forward", clock),
+        }
+        runs.append((label, "official", *_measure(clock, lambda: generator.generate(rgb), timers)))
+        if name == "sam":
+            segmentator = SamSegmentator(SamConfig(None, device=args.device, **settings), model=model)
+        else:
+            from sgcli.segment.mobile_sam import MobileSamConfig, MobileSamSegmentator
+
+            segmentator = MobileSamSegmentator(MobileSamConfig(None, device=args.device, **settings), model=model)
+        timers = {
+            "encoder": _TimedCall(SamSegmentator, "_set_image", clock),
+            "decoder": _TimedCall(sam_module, "decode_prompts", clock),
+        }
+        runs.append((label, "sgcli", *_measure(clock, lambda: segmentator.propose(frame), timers)))
+        return runs
+
+    from sam2.automatic_mask_generator import SAM2AutomaticMaskGenerator
+    from sam2.build_sam import build_sam2
+    from sam2.sam2_image_predictor import SAM2ImagePredictor
+
+    from sgcli.segment.sam2 import MODELS as SAM2_MODELS
+    from sgcli.segment.sam2 import Sam2Config, Sam2Segmentator
+    from tests.segment.test_sam2 import shape_sam2
+
+    settings["pred_iou_thresh"] = args.sam2_pred_iou_thresh
+    for size in args.sam2_models:
+        torch.manual_seed(args.seed)
+        model = build_sam2(SAM2_MODELS[size], None, device=str(device), mode="eval")
+        shape_sam2(model.cpu(), calibration_image=rgb)
+        model = model.to(device)
+        decoder_class = type(model.sam_mask_decoder)
+        for run in ("official", "sgcli"):
+            timers = {
+                "encoder": _TimedCall(SAM2ImagePredictor, "set_image", clock),
+                "decoder": _TimedCall(decoder_class, "forward", clock),
+            }
+            if run == "official":
+                generator = SAM2AutomaticMaskGenerator(model, output_mode="binary_mask", **settings)
+                call = lambda generator=generator: generator.generate(rgb)  # noqa: E731
+            else:
+                segmentator = Sam2Segmentator(Sam2Config(None, device=args.device, **settings), model=model)
+                call = lambda segmentator=segmentator: segmentator.propose(frame)  # noqa: E731
+            label = size.replace("sam2.1_", "SAM 2.1 ").replace("sam2_", "SAM 2 ")
+            runs.append((label, run, *_measure(clock, call, timers)))
+        del model
+    return runs
+
+
+def compare_backends(args: argparse.Namespace) -> None:
+    """The SAM-family backends side by side (module docstring)."""
+    device = torch.device(args.device)
+    clock = Clock(device)
+    rgb, source = load_frame(args.size)
+    frame = Frame("bench", rgb, None, np.zeros(rgb.shape[:2], np.int32), {}, None)
+    where = torch.cuda.get_device_name(device) if clock.cuda else "CPU"
+    print(f"frame: {source}; random weights (seed {args.seed}), shaped decoders; {args.points_per_side}x"
+          f"{args.points_per_side} points, batch {args.points_per_batch}, pred_iou_thresh {args.pred_iou_thresh} "
+          f"(sam2: {args.sam2_pred_iou_thresh}), stability {args.stability_score_thresh}, nms {args.box_nms_thresh}")
+    print(f"torch {torch.__version__}, {where}, {torch.get_num_threads()} thread(s)")
+    unit = "wall s" if clock.cuda else "CPU s"
+    rows = []
+    for name in args.backends:
+        runs = _sam_family_runs(name, args, rgb, frame, clock, device)
+        for label, run, _, phases, _ in runs:
+            print(f"  ran {label} {run}: {sum(phases.values()):.1f} {unit}", flush=True)
+        by_label: dict[str, dict] = {}
+        for label, run, output, phases, rise in runs:
+            by_label.setdefault(label, {})[run] = (output, phases, rise)
+        for label, pair in by_label.items():
+            anns = pair["official"][0]
+            for run, (output, phases, rise) in pair.items():
+                kept = len(output)
+                if run == "sgcli":
+                    equal, total, _ = agreement(output, anns)
+                    same = f"{equal}/{total}"
+                else:
+                    same = ""
+                rows.append((label, run, phases, rise, kept, same))
+    print(f"{'model':22s} {'run':9s} {'encoder':>8s} {'decoder':>8s} {'post':>8s} {'total':>8s} "
+          f"{'peak RSS rise':>13s} {'kept':>5s} {'equal':>8s}  ({unit} per frame)")
+    for label, run, p, rise, kept, same in rows:
+        print(f"{label:22s} {run:9s} {p['encoder']:8.2f} {p['decoder']:8.2f} {p['post']:8.2f} "
+              f"{sum(p.values()):8.2f} {rise:10.0f} MB {kept:5d} {same:>8s}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--points-per-side", type=int, default=16)
@@ -424,10 +596,18 @@ def main() -> None:
     parser.add_argument("--model", choices=["vit_b", "tiny"], default="vit_b",
                         help="tiny: the tests' 256-pixel SAM, to check the script runs")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--backends", type=lambda s: s.split(","), default=None,
+                        help="compare these SAM-family backends (sam, sam2, mobile-sam) instead")
+    parser.add_argument("--sam2-models", type=lambda s: s.split(","), default=["sam2.1_hiera_tiny"],
+                        help="SAM 2 models for --backends sam2 (sam2.1_hiera_tiny, _small, _base_plus, _large)")
+    parser.add_argument("--sam2-pred-iou-thresh", type=float, default=0.5)
     args = parser.parse_args()
     if args.threads and not args.sweep:
         torch.set_num_threads(args.threads[0])
     args.threads = args.threads or [torch.get_num_threads()]
+    if args.backends:
+        compare_backends(args)
+        return
 
     bench = Bench(args)
     where = torch.cuda.get_device_name(bench.device) if bench.clock.cuda else "CPU"

@@ -20,7 +20,10 @@ DISTRIBUTION = {
     "PIL": "pillow",
     "segment_anything": "segment-anything",
     "skimage": "scikit-image",
+    "mobile_sam": "mobilesam-mirror",
 }
+#: extras of optional backends: each is imported lazily by its one sgcli module
+BACKEND_EXTRAS = ("sam2", "mobile-sam")
 #: declared for the developer's tools, never imported
 TOOLS = {"ruff"}
 
@@ -42,12 +45,19 @@ def declared(requirements: list[str]) -> set[str]:
     return {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower() for r in requirements}
 
 
+def backend_extras(project: dict) -> set[str]:
+    return {d for extra in BACKEND_EXTRAS for d in declared(project["optional-dependencies"][extra])}
+
+
 def test_the_package_declares_what_it_imports_and_nothing_else():
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     uses = imported(REPO / "sgcli")
     deps = declared(project["dependencies"])
-    assert uses - deps == set(), "imported by sgcli/ but not in [project] dependencies"
+    extras = backend_extras(project)
+    assert uses - deps - extras == set(), "imported by sgcli/ but not in [project] dependencies or a backend extra"
     assert deps - uses == set(), "in [project] dependencies but not imported by sgcli/"
+    assert extras - uses == set(), "in a backend extra but not imported by sgcli/"
+    assert not extras & deps, "in both lists"
 
 
 def test_the_dev_extra_holds_what_tests_and_benchmarks_import_beyond_that():
@@ -55,6 +65,6 @@ def test_the_dev_extra_holds_what_tests_and_benchmarks_import_beyond_that():
     deps = declared(project["dependencies"])
     dev = declared(project["optional-dependencies"]["dev"])
     uses = imported(REPO / "tests") | imported(REPO / "benchmarks")
-    assert uses - deps - dev == set(), "imported by tests/ or benchmarks/ but declared nowhere"
+    assert uses - deps - dev - backend_extras(project) == set(), "imported by tests/ or benchmarks/ but declared nowhere"
     assert dev - uses - TOOLS == set(), "in the dev extra but imported by no test or benchmark"
     assert not dev & deps, "in both lists"

@@ -6,7 +6,8 @@ new entry does need is a recipe in ``*_RECIPES`` (the name of a fixture giving
 its tiny settings), and its test fails until it has one.
 
 Tiny settings: a tiny randomly initialised SAM of vit_b's encoder width (one
-block) saved as a checkpoint, a random ViT-S/16 at 32 px saved in PMF's and
+block) saved as a checkpoint, a random SAM 2.1 hiera-tiny and MobileSAM saved in the formats
+Meta and MobileSAM release, a random ViT-S/16 at 32 px saved in PMF's and
 DINO's formats, a COCO results file of a synthetic frame's masks; datasets
 are ``sgcli synth`` output and the OCID tree of ``tests/datasets/ocid_fixture``.
 """
@@ -37,7 +38,13 @@ from sgcli.structures.proposals import Proposals, heatmap_shape
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 #: registry name -> fixture giving the tiny options it is built with (None: no options)
-SEGMENTATOR_RECIPES = {"sam": "sam_options", "classic": None, "coco-json": "coco_json_options"}
+SEGMENTATOR_RECIPES = {
+    "sam": "sam_options",
+    "classic": None,
+    "coco-json": "coco_json_options",
+    "sam2": "sam2_options",
+    "mobile-sam": "mobile_sam_options",
+}
 EMBEDDER_RECIPES = {"pmf": "pmf_options", "dino": "dino_options", "handcrafted": None}
 #: registry name -> fixture giving ``(root, options)``
 DATASET_RECIPES = {"graspnet": "graspnet_recipe", "ocid": "ocid_recipe"}
@@ -123,6 +130,45 @@ def sam_options(sam_checkpoint, monkeypatch) -> dict:
         "model": "vit_b",
         "points_per_side": 4,
         "points_per_batch": 6,
+        "pred_iou_thresh": 0.0,
+        "stability_score_thresh": 0.0,
+    }
+
+
+@pytest.fixture(scope="module")
+def sam2_options(tmp_path_factory) -> dict:
+    """A randomly initialised SAM 2.1 hiera-tiny (the sam2 package's config) saved as Meta releases
+    checkpoints, ``{"model": state dict}``; ``load_sam2`` reads the model from its tensors."""
+    pytest.importorskip("sam2", reason="the sam2 extra is not installed")
+    from sam2.build_sam import build_sam2
+
+    from sgcli.segment.sam2 import MODELS
+
+    torch.manual_seed(0)
+    model = build_sam2(MODELS["sam2.1_hiera_tiny"], None, device="cpu")
+    path = tmp_path_factory.mktemp("sam2") / "sam2.1_hiera_tiny.pt"
+    torch.save({"model": model.state_dict()}, path)
+    return {
+        "sam_checkpoint": path,
+        "points_per_side": 2,
+        "pred_iou_thresh": 0.0,
+        "stability_score_thresh": 0.0,
+    }
+
+
+@pytest.fixture(scope="module")
+def mobile_sam_options(tmp_path_factory) -> dict:
+    """A randomly initialised MobileSAM saved as MobileSAM releases ``mobile_sam.pt`` (a state dict)."""
+    pytest.importorskip("mobile_sam", reason="the mobile-sam extra is not installed")
+    from sgcli.segment.mobile_sam import build_mobile_sam
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("mobile_sam") / "mobile_sam.pt"
+    torch.save(build_mobile_sam().state_dict(), path)
+    return {
+        "sam_checkpoint": path,
+        "points_per_side": 3,
+        "points_per_batch": 4,
         "pred_iou_thresh": 0.0,
         "stability_score_thresh": 0.0,
     }
@@ -352,6 +398,17 @@ def test_builders_name_every_setting_of_their_config():
     assert set(option_names(SEGMENTATORS["sam"])) == sam
     for name in ("pmf", "dino"):
         assert set(option_names(EMBEDDERS[name])) == {f.name for f in fields(VitConfig)}
+
+
+@pytest.mark.parametrize("name,module,config", [("sam2", "sam2", "Sam2Config"), ("mobile-sam", "mobile_sam", "MobileSamConfig")])
+def test_sam_family_builders_name_every_setting_of_their_config(name, module, config):
+    """Every setting of SAM2AutomaticMaskGenerator / MobileSAM's generator, under its own name."""
+    import importlib
+
+    pytest.importorskip(module, reason=f"the {name} extra is not installed")
+    settings = {f.name for f in fields(getattr(importlib.import_module(f"sgcli.segment.{module}"), config))}
+    renamed = {"checkpoint": "sam_checkpoint", "model": "sam2_model"}
+    assert set(option_names(SEGMENTATORS[name])) == {renamed.get(s, s) for s in settings}
 
 
 def test_a_builder_taking_kwargs_is_refused():

@@ -28,7 +28,7 @@ from sgcli.cli.options import (
 from sgcli.cluster.env import shard_from_env, stop_on_sigterm
 from sgcli.datasets.registry import open_dataset, resolve_root
 from sgcli.segment.candidate_filter import PLANE_FILLS, FilterConfig
-from sgcli.segment.registry import build_segmentator
+from sgcli.segment.registry import SAM_FAMILY, build_segmentator
 from sgcli.stages.propose import ProposeRequest, run_propose
 from sgcli.store.ragged import parse_shard
 
@@ -74,10 +74,19 @@ def propose(
     sam_options = ("sam_checkpoint", "sam_model", "points_per_side", "points_per_batch", "pred_iou_thresh",
                    "stability_score_thresh", "stability_score_offset", "box_nms_thresh",
                    "sam_encoder_autocast")  # fmt: skip
+    # sam2 and mobile-sam share --sam-checkpoint and the grid options; --sam-model and
+    # --sam-encoder-autocast stay sam's
+    family = segmentator if segmentator in SAM_FAMILY else "sam"
     refuse_foreign_options(
         ctx,
-        segmentator, {**dict.fromkeys(sam_options, "sam"), "predictions": "coco-json", "images_json": "coco-json"}
-    )
+        segmentator, {**dict.fromkeys(sam_options, family), "sam_model": "sam", "sam_encoder_autocast": "sam",
+                      "predictions": "coco-json", "images_json": "coco-json"}
+    )  # fmt: skip
+    grid = {"points_per_side": points_per_side, "points_per_batch": points_per_batch, "pred_iou_thresh": pred_iou_thresh,
+            "stability_score_thresh": stability_score_thresh, "stability_score_offset": stability_score_offset,
+            "box_nms_thresh": box_nms_thresh}  # fmt: skip
+    if segmentator != "sam":  # the others keep their own generator's defaults (sam2: pred_iou_thresh 0.8)
+        grid = {k: v for k, v in grid.items() if getattr(ctx.get_parameter_source(k), "name", "") == "COMMANDLINE"}
     shard_kn = parse_shard(shard) if shard is not None else shard_from_env()
     filter_config = FilterConfig(min_area, min_inside, plane_fill, enabled=not no_filter, flat_min_area=flat_min_area)
     reader = open_dataset(dataset, resolve_root(dataset, root), camera=camera, split_file=split_file, grasp_assignment=grasp_assignment)
@@ -86,12 +95,7 @@ def propose(
         reader,
         sam_checkpoint=sam_checkpoint,
         model=sam_model,
-        points_per_side=points_per_side,
-        points_per_batch=points_per_batch,
-        pred_iou_thresh=pred_iou_thresh,
-        stability_score_thresh=stability_score_thresh,
-        stability_score_offset=stability_score_offset,
-        box_nms_thresh=box_nms_thresh,
+        **grid,
         encoder_autocast=sam_encoder_autocast,
         device=device,
         predictions=predictions,

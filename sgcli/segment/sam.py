@@ -402,7 +402,8 @@ class SamSegmentator(Segmentator):
 
 
 class _Kept:
-    """The masks of a frame that passed the filters, batch after batch (before NMS)."""
+    """The masks of a frame (SAM 2: of a crop) that passed the filters, batch after batch
+    (before NMS); ``sgcli.segment.sam2`` keeps its masks in it too."""
 
     def __init__(self) -> None:
         self.parts: dict[str, list] = {
@@ -418,17 +419,18 @@ class _Kept:
         return not self.parts["boxes"]
 
     def tensors(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(M, 4) boxes, (M,) IoU, (M,) stability, (M, 2) float64 points."""
+        """(M, 4) boxes, (M,) IoU, (M,) stability, (M, 2) points (SAM: float64 frame pixels;
+        SAM 2: float32 crop pixels)."""
         return tuple(
             torch.cat(self.parts[k]) for k in ("boxes", "iou_preds", "stability", "points")
         )
 
     def packed(self) -> np.ndarray:
-        """(M, ceil(H*W/8)) uint8 bit-packed masks, rows in C order."""
+        """(M, ceil(H*W/8)) uint8 bit-packed masks (SAM 2: crop-sized), rows in C order."""
         return np.concatenate(self.parts["packed"])
 
     def heatmaps(self) -> np.ndarray:
-        """(M, h, w) uint8 quantised heatmaps."""
+        """(M, h, w) uint8 quantised heatmaps on the frame's heatmap grid."""
         return np.concatenate(self.parts["heatmaps"])
 
 
