@@ -110,7 +110,10 @@ def test_cli_present_exit_0_absent_exit_3(scene, tmp_path):
     mask = rle_utils.decode_one(rle_utils.from_json(data["mask_rle"]))
     assert (mask & query.class_mask(c_present)).sum() / mask.sum() > 0.8
     assert len(data["camera_frame"]["position_m"]) == 3
-    assert cv2.imread(str(tmp_path / "o.png")).shape == query.rgb.shape
+    # the overlay: the frame enlarged by a whole factor (a small frame is drawn at least 640 wide)
+    overlay = cv2.imread(str(tmp_path / "o.png")).shape
+    factor = overlay[1] // query.rgb.shape[1]
+    assert factor >= 1 and overlay == (query.rgb.shape[0] * factor, query.rgb.shape[1] * factor, 3)
     result = invoke(*base, "--support", supports[c_absent], "--threshold", threshold, "--out", out)
     assert result.exit_code == 3, result.output
     assert json.loads(out.read_text())["found"] is False
