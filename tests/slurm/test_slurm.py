@@ -145,12 +145,16 @@ def _same_values(x, y) -> bool:
 
 
 def same_checkpoint(a: Path, b: Path, workdirs: tuple[Path, Path]) -> list[str]:
-    """Heads checkpoints: every field equal, the recorded training root (``trained_on.root``, an
-    absolute path in each run's folder) compared with the run's folder replaced."""
+    """Heads checkpoints: every field equal, the recorded training roots (``trained_on.root`` and
+    each ``history`` entry's, absolute paths in each run's folder) compared with the run's folder
+    replaced."""
     ca, cb = (torch.load(p, map_location="cpu", weights_only=True) for p in (a, b))
     for data, workdir in ((ca, workdirs[0]), (cb, workdirs[1])):
         if "root" in data.get("trained_on", {}):
             data["trained_on"]["root"] = _text(data["trained_on"]["root"], workdir)
+        for entry in data.get("history", []):
+            if entry.get("root"):
+                entry["root"] = _text(entry["root"], workdir)
     return [] if _same_values(ca, cb) else [f"{b}: differs from {a}"]
 
 
