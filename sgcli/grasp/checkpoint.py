@@ -21,6 +21,7 @@ from sgcli import __version__
 from sgcli.errors import SgcliError
 from sgcli.grasp.bins import Bins
 from sgcli.grasp.heads import HeadsPreset, build_head
+from sgcli.grasp.targets import DEPTH_FILLS
 from sgcli.store.atomic import write_failure
 from sgcli.store.sources import FrameSources, sources_digest
 
@@ -204,6 +205,8 @@ class HeadsCheckpoint:
                 dict(data.get("trained_on", {})),
                 [dict(h) for h in data.get("history", [])],
             )
+            if checkpoint.depth_fill not in DEPTH_FILLS:
+                raise ValueError(f"depth_fill {checkpoint.depth_fill!r} is none of {', '.join(DEPTH_FILLS)}")
             for head in checkpoint.state:
                 checkpoint.model(head)  # the weights fit the preset's architecture
         except (TypeError, ValueError, KeyError, AttributeError, RuntimeError) as exc:

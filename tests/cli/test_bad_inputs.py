@@ -325,6 +325,10 @@ def other_focal(path: Path) -> None:
     scipy.io.savemat(str(path), {k: v for k, v in meta.items() if not k.startswith("__")})
 
 
+def unknown_depth_fill(data: dict) -> None:
+    data["depth_fill"] = "zeros"
+
+
 def trained_on_other_data(data: dict) -> None:
     data["trained_on"]["data"] = "0" * 32
     data["trained_on"]["episodes"]["split_definition"] = '{"classes": [9]}'
@@ -487,6 +491,7 @@ def cases() -> list[Case]:
         Case("grasp-heads-other-architecture", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(other_architecture), needle="bad.pt"),
         Case("grasp-heads-garbage-preset", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(garbage_preset), needle="bad.pt"),
         Case("grasp-heads-no-bins", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(no_bins), needle="bins"),
+        Case("grasp-heads-unknown-depth-fill", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, heads_with(unknown_depth_fill), needle="depth_fill"),
         Case("grasp-heads-text-file", "checkpoints", [*GRASP, "--heads", "WS/bad.pt"], GRASP, write("bad.pt", "not a checkpoint"), needle="bad.pt"),
         Case("train-resume-other-architecture", "checkpoints", [*TRAIN, "--out", "WS/bad.pt"], TRAIN_OUT, heads_with(other_architecture), needle="bad.pt"),
     ]
