@@ -237,11 +237,13 @@ def evaluate_run(
         target, polygons = target_grasps.rects, target_grasps.polygons
         shape = (frame.height, frame.width)
         labelled += bool(len(target))
-        rule_rect = mask_axis_grasp(pred) if row >= 0 and pred.any() else None
+        # a target without grasp labels is a miss for every grasper: no rule grasp to compute
+        rule_rect = mask_axis_grasp(pred) if len(target) and row >= 0 and pred.any() else None
         rule_hits = grasp_hits(rule_rect, target, iou_mode, shape, polygons)
         rule_patch = patch_hit(rule_rect, target)
         rule.add(*rule_hits, rule_patch)
-        rule_oracle_hits = grasp_hits(mask_axis_grasp(gt) if gt.any() else None, target, iou_mode, shape, polygons)
+        rule_oracle_rect = mask_axis_grasp(gt) if len(target) and gt.any() else None
+        rule_oracle_hits = grasp_hits(rule_oracle_rect, target, iou_mode, shape, polygons)
         rule_oracle.add(*rule_oracle_hits)
         record.update({
             "a_sem_rule": rule_hits[0], "a_sem_gr_rule": rule_hits[1], "a_sem_patch_rule": rule_patch,

@@ -152,10 +152,10 @@ def check_writable(path: Path, option: str) -> None:
                 f"system takes; pass a shorter {option}"
             )
     try:
-        path.is_dir()
+        is_dir = path.is_dir()
     except OSError as exc:  # a path the system refuses to look up (too long in all, a loop)
         raise write_failure(path, exc, option) from None
-    if path.is_dir() and not path.is_file():
+    if is_dir:
         if not os.access(path, os.W_OK):
             raise SgcliError(f"{path}: cannot write here, the folder is not writable; pass a writable {option}")
         return
